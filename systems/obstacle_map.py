@@ -5,16 +5,23 @@ a Bayesian filter of obstacle points expressed in the moving horizontal frame H:
 
 Measurement step (camera rate). Space around O_H is cut into cells of azimuth
 (atan2(^H y, ^H x), positive to the right of x_H as yaw is) and zenith distance (angle
-from the up direction -z_H: 0 up, 90 deg horizontal, 180 deg down). Every cell that
-receives a point of the current frame (the sector points of ``ObstacleSectors``) is
-cleared of its older particles ("overwrites any other point possibly present in that
-cell", for a reactive map), and each measured point enters as ``particles_per_point``
-copies spread by an isotropic Gaussian of std ``spread_m``. Several points of one frame
+from the up direction -z_H: 0 up, 90 deg horizontal, 180 deg down). Each measured point
+of the current frame (the sector points of ``ObstacleSectors``) enters as
+``particles_per_point`` copies spread by an isotropic Gaussian of std ``spread_m``, and
+every cell receiving a new particle is cleared of its older ones ("overwrites any other
+point possibly present in that cell", for a reactive map; a copy spread into a
+neighbouring cell measures that cell too, else copies would pile up there frame after
+frame and fill the pool while hovering). Several points of one frame
 falling into the same cell all stay (the paper processes points one by one; keeping
 only the last would lose the nearest at random). Cells that see nothing keep their
 particles: that is what lets the map remember a wall the camera has panned away from.
-Cells are judged by the particles' current positions (they move with eq. 14), so a
-spread copy that lands in a neighbouring cell lives there like any unseen particle.
+Given the camera's ``CameraView``, a frame clears only the particles of its cells that
+lie inside the frame's field of view: a cell cut by the image border is seen only in
+part, and what lies beyond the border is not contradicted by what the frame sees
+(without this, an obstacle leaving the view through a panning border cell was replaced
+by the far background seen beside it: measured, the arena column approached sideways
+after a 45 deg turn was forgotten and hit, 0.27 m).
+Cells are judged by the particles' current positions (they move with eq. 14).
 
 Time update (``update_period_s``, faster than the camera), eq. 14 for each particle i:
 
@@ -50,7 +57,10 @@ Particles expire when older than ``max_age_s`` (``blind_max_age_s`` for those in
 camera's blind zone, nearer than ``min_observable_range_m``) or farther than
 ``max_range_m`` from O_H (points measured beyond ``max_range_m`` do not enter). The
 pool has a fixed capacity; when a frame needs more free slots than there are, its
-particles replace the oldest ones.
+particles replace, oldest first, those beyond the ``particles_per_point`` nearest of
+their cell, and only then the oldest of all (measured: memory of partly seen cells can
+fill the 4096 slots in ~3 s; replacing the oldest first then erased a remembered
+column 3.5 s after it left the view).
 """
 
 from dataclasses import dataclass, field
@@ -59,6 +69,7 @@ import numpy as np
 
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from systems.camera_view import CameraView
 from systems.frames import rotate_z
 from systems.obstacle_sectors import unpack_points
 
@@ -114,6 +125,9 @@ class ObstacleMapParams:
     the map is limited in space (Sec. V); the Xtion's useful range."""
     seed: int = 0
     """Seed of the noise generators (spread and n_v, n_psi)."""
+    coverage_band_deg: float = 30.0
+    """``azimuth_coverage_deg`` counts particles within this angle above or below the
+    horizontal plane of H [deg]."""
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
@@ -121,7 +135,8 @@ class ObstacleMapParams:
             value = getattr(self, name)
             if not (isinstance(value, (int, np.integer)) and value >= 1):
                 raise ValueError(f"obstacle_map.{name} must be an integer >= 1, got {value!r}")
-        for name in ("update_period_s", "max_age_s", "blind_max_age_s", "max_range_m"):
+        for name in ("update_period_s", "max_age_s", "blind_max_age_s", "max_range_m",
+                     "coverage_band_deg"):
             value = getattr(self, name)
             if not (value > 0 and np.isfinite(value)):
                 raise ValueError(f"obstacle_map.{name} must be positive and finite, got {value!r}")
@@ -199,7 +214,9 @@ class ObstacleMap(LeafSystem):
     read every ``period_s`` from ``offset_s`` (wire it after the sectors' update so a
     frame is read once, fresh); ``v_hat``: ^H v_hat_Q [m/s]; ``psi_dot_hat``: yaw-rate
     estimate [rad/s], both read at every time update. A non-finite velocity or yaw rate
-    is replaced by the last finite sample (zero before any).
+    is replaced by the last finite sample (zero before any). With a ``view``:
+    ``frame_attitude`` (phi, theta [rad] of the frame, ``ObstacleSectors``), read with
+    ``points``.
 
     Outputs (all from the state; ages at the context time):
 
@@ -208,18 +225,25 @@ class ObstacleMap(LeafSystem):
     * ``closest`` (4): the nearest valid particle (x, y, z [m, H]) and its distance
       |p| from O_H [m]; an empty map gives NaN, NaN, NaN, inf;
     * ``azimuth_coverage_deg`` (1): total azimuth angle of the cells' azimuth columns
-      holding at least one valid particle [deg] (0 to 360): how far the pan-scanning
-      and the map widen the camera's horizontal field of view;
+      holding at least one valid particle within ``coverage_band_deg`` of the horizon
+      [deg] (0 to 360): how far the pan-scanning and the map widen the camera's
+      horizontal field of view (the floor remembered right below the vehicle lies in
+      every azimuth and is left out);
     * ``n_particles`` (1): number of valid particles;
-    * ``obstacle_points`` (4 N): the particles as (x, y, z [m, H], valid) rows, the
-      layout of ``ObstacleSectors``' ``points`` (NaN x, y, z where invalid), so that a
-      consumer of sector points (e.g. the obstacle avoidance) can take the map instead.
+    * ``cell_nearest`` (5 M, M = n_azimuth n_zenith cells): per cell, the row of its
+      nearest valid particle in the ``particles`` layout (x, y, z, age, valid; valid = 0
+      and NaN for an empty cell): the map reduced to what matters for avoidance and
+      display (324 rows instead of the 4096-slot pool);
+    * ``obstacle_points`` (4 M): the same per-cell nearest particles as (x, y, z [m, H],
+      valid) rows, the layout of ``ObstacleSectors``' ``points``, so that a consumer of
+      sector points (the obstacle avoidance) can take the map instead.
 
     The time update is declared before the measurement, so when both fall on the same
     instant the step's motion is applied first and the fresh points are not moved by it.
     """
 
-    def __init__(self, params: ObstacleMapParams, n_points: int, period_s: float, offset_s: float):
+    def __init__(self, params: ObstacleMapParams, n_points: int, period_s: float, offset_s: float,
+                 view: CameraView | None = None):
         super().__init__()
         params.validate()
         if not (period_s > 0 and offset_s >= 0):
@@ -229,8 +253,10 @@ class ObstacleMap(LeafSystem):
                 f"obstacle_map.capacity ({params.capacity}) must hold one frame: "
                 f"{n_points} points x particles_per_point ({params.particles_per_point})")
         self.params, self.period_s, self.offset_s = params, period_s, offset_s
-        self.n_points = n_points
+        self.n_points, self.view = n_points, view
         self._points = self.DeclareVectorInputPort("points", 4 * n_points)
+        if view is not None:
+            self._frame_attitude = self.DeclareVectorInputPort("frame_attitude", 2)
         self._v = self.DeclareVectorInputPort("v_hat", 3)
         self._psi_dot = self.DeclareVectorInputPort("psi_dot_hat", 1)
         empty = np.zeros((params.capacity, len(PARTICLE_FIELDS)))
@@ -247,7 +273,10 @@ class ObstacleMap(LeafSystem):
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("n_particles", 1, self._calc_count,
                                      prerequisites_of_calc={self.xd_ticket()})
-        self.DeclareVectorOutputPort("obstacle_points", 4 * params.capacity, self._calc_points,
+        self.n_cells = params.n_azimuth * params.n_zenith
+        self.DeclareVectorOutputPort("cell_nearest", len(PARTICLE_FIELDS) * self.n_cells,
+                                     self._calc_cell_nearest, prerequisites_of_calc=tickets)
+        self.DeclareVectorOutputPort("obstacle_points", 4 * self.n_cells, self._calc_points,
                                      prerequisites_of_calc={self.xd_ticket()})
 
     # --- state access ----------------------------------------------------------------
@@ -266,22 +295,28 @@ class ObstacleMap(LeafSystem):
         if not len(P_meas):
             return
         p = self.params
-        pool = self._pool_rows(discrete_state.get_mutable_value(int(self._pool)))
-        pool[self._overwritten(pool, P_meas), _VALID] = 0.0
         frame = int(round((context.get_time() - self.offset_s) / self.period_s))
         rng = np.random.default_rng([p.seed, 1, frame])
         new = np.repeat(P_meas, p.particles_per_point, axis=0)
         if p.spread_m > 0:
             new = new + p.spread_m * rng.standard_normal(new.shape)
+        pool = self._pool_rows(discrete_state.get_mutable_value(int(self._pool)))
+        overwritten = self._overwritten(pool, new)
+        if self.view is not None:
+            phi, theta = self._frame_attitude.Eval(context)
+            overwritten = overwritten[self.view.contains(pool[overwritten, _X], phi, theta)]
+        pool[overwritten, _VALID] = 0.0
         slots = self._free_slots(pool, len(new))
         pool[slots, _X] = new
         pool[slots, _BIRTH] = context.get_time()
         pool[slots, _VALID] = 1.0
 
     def _overwritten(self, pool: np.ndarray, P_meas: np.ndarray) -> np.ndarray:
-        """Slots a measurement replaces: the particles of its cells, except those the
-        camera cannot see any more — nearer than ``min_observable_range_m`` and nearer
-        than every new point of their cell (the depth sensor's blind zone)."""
+        """Slots a measurement replaces: the particles of the cells its new particles
+        ``P_meas`` fall in (a spread copy landing in a neighbouring cell measures it too,
+        else copies would pile up there frame after frame), except those the camera cannot
+        see any more — nearer than ``min_observable_range_m`` and nearer than every new
+        particle of their cell (the depth sensor's blind zone)."""
         p = self.params
         measured_cells = cell_of(P_meas, p.n_azimuth, p.n_zenith)
         cells, inverse = np.unique(measured_cells, return_inverse=True)
@@ -293,16 +328,23 @@ class ObstacleMap(LeafSystem):
         blind = (d < p.min_observable_range_m) & (d < nearest[np.searchsorted(cells, pool_cells[candidates])])
         return candidates[~blind]
 
-    @staticmethod
-    def _free_slots(pool: np.ndarray, count: int) -> np.ndarray:
-        """``count`` slot indices: empty ones first, then the oldest particles."""
+    def _free_slots(self, pool: np.ndarray, count: int) -> np.ndarray:
+        """``count`` slot indices: empty ones first; then, oldest first, the particles
+        beyond the ``particles_per_point`` nearest of their cell (what the map keeps of a
+        cell, e.g. for ``cell_nearest``, is its nearest surface); then the oldest."""
         valid = pool[:, _VALID] > 0.5
         free = np.flatnonzero(~valid)
         if len(free) >= count:
             return free[:count]
         used = np.flatnonzero(valid)
-        oldest = used[np.argsort(pool[used, _BIRTH], kind="stable")[:count - len(free)]]
-        return np.concatenate([free, oldest])
+        cells = cell_of(pool[used, _X], self.params.n_azimuth, self.params.n_zenith)
+        order = np.lexsort((np.linalg.norm(pool[used, _X], axis=1), cells))
+        starts = np.r_[0, np.flatnonzero(np.diff(cells[order])) + 1]
+        rank = np.empty(len(used), dtype=int)
+        rank[order] = np.arange(len(used)) - np.repeat(starts, np.diff(np.r_[starts, len(used)]))
+        redundant = rank >= self.params.particles_per_point
+        victims = used[np.lexsort((pool[used, _BIRTH], ~redundant))][:count - len(free)]
+        return np.concatenate([free, victims])
 
     # --- time update (eq. 14) ----------------------------------------------------------
     def _time_update(self, context, discrete_state):
@@ -368,17 +410,34 @@ class ObstacleMap(LeafSystem):
     def _calc_coverage(self, context, output):
         pool = self._context_pool(context)
         P = pool[pool[:, _VALID] > 0.5, _X]
+        elevation = np.degrees(np.arctan2(-P[:, 2], np.hypot(P[:, 0], P[:, 1])))
+        P = P[np.abs(elevation) <= self.params.coverage_band_deg]
         columns = np.unique(cell_of(P, self.params.n_azimuth, self.params.n_zenith)
                             % self.params.n_azimuth)
         output.SetFromVector([len(columns) * 360.0 / self.params.n_azimuth])
 
-    def _calc_points(self, context, output):
+    def _nearest_per_cell(self, context) -> np.ndarray:
+        """(M, 5) pool rows (x, y, z, birth, valid) of each cell's nearest valid
+        particle; empty cells: NaN and valid = 0."""
         pool = self._context_pool(context)
-        rows = np.full((self.params.capacity, 4), np.nan)
-        valid = pool[:, _VALID] > 0.5
-        rows[valid, :3] = pool[valid, _X]
-        rows[:, 3] = valid
+        live = pool[pool[:, _VALID] > 0.5]
+        rows = np.full((self.n_cells, len(PARTICLE_FIELDS)), np.nan)
+        rows[:, _VALID] = 0.0
+        if len(live):
+            cells = cell_of(live[:, _X], self.params.n_azimuth, self.params.n_zenith)
+            order = np.lexsort((np.linalg.norm(live[:, _X], axis=1), cells))
+            first = order[np.r_[True, cells[order][1:] != cells[order][:-1]]]
+            rows[cells[first]] = live[first]
+        return rows
+
+    def _calc_cell_nearest(self, context, output):
+        rows = self._nearest_per_cell(context)
+        rows[:, _BIRTH] = context.get_time() - rows[:, _BIRTH]
         output.SetFromVector(rows.ravel())
+
+    def _calc_points(self, context, output):
+        rows = self._nearest_per_cell(context)
+        output.SetFromVector(np.column_stack([rows[:, _X], rows[:, _VALID]]).ravel())
 
     def _calc_count(self, context, output):
         output.SetFromVector([np.count_nonzero(self._context_pool(context)[:, _VALID] > 0.5)])

@@ -145,6 +145,10 @@ class ObstacleSectors(LeafSystem):
     obstacle at O_H. :func:`unpack_points` splits the vector. The output is discrete
     state sampled every ``period_s`` from ``offset_s`` (wire the offset after the depth
     source's sample time); before the first frame no sector has a point.
+    ``frame_attitude`` (2): the phi, theta [rad] the current points were rotated with
+    (0, 0 for a non-finite estimate), so that a consumer can tell what the frame saw
+    (``systems/camera_view.py``). ``missing_frames`` (1): count of frames that did not
+    arrive (an image of the wrong size, e.g. empty): they give no points.
     """
 
     def __init__(self, params: ObstacleSectorsParams, K: np.ndarray, width: int, height: int,
@@ -169,8 +173,13 @@ class ObstacleSectors(LeafSystem):
             "depth_image", AbstractValue.Make(ImageDepth32F(width, height)))
         self._attitude = self.DeclareVectorInputPort("phi_theta_hat", 2)
         self._points = self.DeclareDiscreteState(BasicVector(self._no_points()))
+        self._frame_attitude = self.DeclareDiscreteState(2)
+        self._missing = self.DeclareDiscreteState(1)
+        self._image_shape = (height, width)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._on_frame)
         self.DeclareStateOutputPort("points", self._points)
+        self.DeclareStateOutputPort("frame_attitude", self._frame_attitude)
+        self.DeclareStateOutputPort("missing_frames", self._missing)
 
     def _no_points(self) -> np.ndarray:
         rows = np.full((self.n_points, len(POINT_FIELDS)), np.nan)
@@ -194,5 +203,11 @@ class ObstacleSectors(LeafSystem):
         if not (np.isfinite(phi) and np.isfinite(theta)):
             phi, theta = 0.0, 0.0
         depth = self._depth.Eval(context).data[:, :, 0]
+        if depth.shape != self._image_shape:  # no frame arrived: no points, counted
+            discrete_state.get_mutable_vector(int(self._points)).SetFromVector(self._no_points())
+            discrete_state.get_mutable_vector(int(self._missing)).SetAtIndex(
+                0, discrete_state.get_vector(int(self._missing)).GetAtIndex(0) + 1)
+            return
         discrete_state.get_mutable_vector(int(self._points)).SetFromVector(
             self.points_H(depth, phi, theta))
+        discrete_state.get_mutable_vector(int(self._frame_attitude)).SetFromVector([phi, theta])

@@ -107,7 +107,8 @@ class RgbdOdometry(LeafSystem):
     ``omega_hat``: ^Q omega_hat_Q [rad/s]; ``phi_theta_hat`` [rad]; ``a_m``: the IMU's
     specific force in Q [m/s^2] (used only to bridge failed frames). Outputs are held
     between frames: ``v_hat`` [m/s, H], ``valid`` (1 when the last frame was tracked),
-    ``odometry_failures`` (count).
+    ``odometry_failures`` (count; frames that did not arrive — images of the wrong size,
+    e.g. empty — count as failed).
     """
 
     def __init__(self, params: RgbdOdometryParams, K: np.ndarray, width: int, height: int,
@@ -117,6 +118,7 @@ class RgbdOdometry(LeafSystem):
         self.params, self.period_s = params, period_s
         self._K = np.asarray(K, dtype=float)
         self._R_QC, self._p_QC = np.asarray(R_QC, dtype=float), np.asarray(p_QC, dtype=float)
+        self._image_shape = (height, width)
         self._color = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(width, height)))
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(width, height)))
         self._omega = self.DeclareVectorInputPort("omega_hat", 3)
@@ -148,8 +150,9 @@ class RgbdOdometry(LeafSystem):
         estimate = state.get_mutable_discrete_state(int(self._estimate)).get_mutable_value()
         t = context.get_time()
         omega, phi, theta = self._imu_estimates(context)
-        gray = cv2.cvtColor(self._color.Eval(context).data, cv2.COLOR_RGBA2GRAY)
-        frame = prepare_frame(gray, self._depth.Eval(context).data[:, :, 0], self._K, self.params.dense)
+        frame = self._frame(context)
+        if frame is None and memory.reference is None:
+            return
         if memory.reference is None:
             memory.reference, memory.t_last, memory.t_valid = frame, t, t
             return
@@ -172,6 +175,15 @@ class RgbdOdometry(LeafSystem):
                                                   phi, theta)
         estimate[_VALID] = 1.0 if valid else 0.0
 
+    def _frame(self, context):
+        """The prepared frame, or None when no frame arrived (an image of the wrong size,
+        e.g. empty): then the step is a failed one (pose predicted, velocity bridged)."""
+        color, depth = self._color.Eval(context).data, self._depth.Eval(context).data
+        if color.shape[:2] != self._image_shape or depth.shape[:2] != self._image_shape:
+            return None
+        return prepare_frame(cv2.cvtColor(color, cv2.COLOR_RGBA2GRAY), depth[:, :, 0], self._K,
+                             self.params.dense)
+
     def _imu_estimates(self, context):
         """omega_hat, phi_hat, theta_hat, with neutral values if any is not finite."""
         omega = self._omega.Eval(context)
@@ -186,6 +198,9 @@ class RgbdOdometry(LeafSystem):
         T_C0_pred = memory.T_C0_Ck @ np.linalg.inv(self._propagated_step(memory, omega, dt))
         if not self.params.gyro_initial_guess:
             T_C0_pred = memory.T_C0_Ck
+        if frame is None:
+            memory.T_C0_Ck = T_C0_pred
+            return False
         guess = np.linalg.inv(T_C0_pred) @ memory.T_C0_Cref
         result = estimate_motion_prepared(memory.reference, frame, self.params.dense, guess)
         memory.T_C0_Ck = (memory.T_C0_Cref @ np.linalg.inv(result.T_cur_ref) if result.valid

@@ -34,11 +34,13 @@ def points_vector(*points):
 class MapRig:
     """An ObstacleMap in a Simulator with inputs set by the test."""
 
-    def __init__(self, params, offset=CAMERA_OFFSET):
-        self.map = ObstacleMap(params, N_POINTS, CAMERA_PERIOD, offset)
+    def __init__(self, params, offset=CAMERA_OFFSET, view=None):
+        self.map = ObstacleMap(params, N_POINTS, CAMERA_PERIOD, offset, view)
         self.simulator = Simulator(self.map)
         self.context = self.simulator.get_mutable_context()
         self.set(points=points_vector(), v=[0.0, 0.0, 0.0], psi_dot=0.0)
+        if view is not None:
+            self.map.GetInputPort("frame_attitude").FixValue(self.context, [0.0, 0.0])
 
     def set(self, points=None, v=None, psi_dot=None):
         if points is not None:
@@ -261,17 +263,25 @@ def test_particles_in_the_blind_zone_live_until_blind_max_age():
     assert count(0.5) == 0
 
 
-def test_obstacle_points_output_has_the_sector_points_layout():
-    """``obstacle_points``: the particles as (x, y, z, valid) rows, unpackable like
-    ObstacleSectors' ``points``."""
+def test_cell_nearest_keeps_the_nearest_particle_of_each_cell():
+    """``cell_nearest``: one row per cell, the cell's nearest particle (with its age);
+    ``obstacle_points``: the same rows in ObstacleSectors' (x, y, z, valid) layout."""
     from systems.obstacle_sectors import unpack_points
 
-    rig = MapRig(quiet())
-    rig.measure_once([2.0, 0.0, 0.0], [0.0, -1.5, 0.0])
-    P, valid = unpack_points(rig.output("obstacle_points"))
-    assert len(P) == rig.map.params.capacity and valid.sum() == 20
-    np.testing.assert_array_equal(P[valid], rig.particles()[0])
-    assert np.isnan(P[~valid]).all()
+    rig = MapRig(quiet(spread_m=0.02))
+    rig.measure_once([2.0, 0.0, 0.0], [0.0, -1.5, 0.0])  # on cell edges: copies straddle
+    P_all, _ = rig.particles()
+    P, age, valid = unpack_particles(rig.output("cell_nearest"))
+    assert len(P) == 36 * 9 and 2 < valid.sum() <= 8
+    cells_all = cell_of(P_all, 36, 9)
+    for cell in np.flatnonzero(valid):
+        members = P_all[cells_all == cell]
+        np.testing.assert_array_equal(P[cell], members[np.argmin(np.linalg.norm(members, axis=1))])
+    assert set(np.flatnonzero(valid)) == set(cells_all)
+    assert np.all(age[valid] >= 0) and np.isnan(P[~valid]).all()
+    P4, valid4 = unpack_points(rig.output("obstacle_points"))
+    np.testing.assert_array_equal(valid4, valid)
+    np.testing.assert_array_equal(P4[valid4], P[valid])
 
 
 def test_points_of_one_frame_in_the_same_cell_all_stay():
@@ -349,15 +359,15 @@ def test_particles_survive_a_pan_sweep_and_then_expire():
     assert len(P) == 10 and age.max() < 3.0
     np.testing.assert_allclose(P, [F.R_z(state["yaw"]).T @ wall] * 10, atol=1e-9)
     np.testing.assert_allclose(azimuth_deg(P), 85.0, atol=0.5)
-    # the wall's azimuth column (80-90 deg) and the floor's (0-10 deg)
-    assert rig.output("azimuth_coverage_deg")[0] == pytest.approx(20.0)
+    # the wall's azimuth column (80-90 deg); the floor straight below is no horizon
+    assert rig.output("azimuth_coverage_deg")[0] == pytest.approx(10.0)
 
     sweep(t_m + 3.0, 0.0)  # the last update not later than max_age_s after the measurement
     assert len(wall_particles()[0]) == 10
     sweep(t_m + 3.0 + DT, 0.0)
     assert len(wall_particles()[0]) == 0
     assert rig.output("n_particles")[0] == 10  # the floor, measured every frame, remains
-    assert rig.output("azimuth_coverage_deg")[0] == pytest.approx(10.0)
+    assert rig.output("azimuth_coverage_deg")[0] == pytest.approx(0.0)
 
 
 def test_particles_expire_beyond_max_range():
@@ -456,3 +466,37 @@ def test_sectors_feed_the_map_in_a_diagram():
     assert 480 <= obstacle_map.GetOutputPort("n_particles").Eval(context)[0] < 600
     d = obstacle_map.GetOutputPort("closest").Eval(context)[3]
     assert 1.95 < d < 2.2
+
+
+def _at_azimuth(deg, r=2.0):
+    return [r * np.cos(np.radians(deg)), r * np.sin(np.radians(deg)), 0.0]
+
+
+def test_a_frame_clears_only_what_it_can_see_of_a_cell():
+    """A cell cut by the image border: the frame's point (42 deg, in view) replaces the
+    cell's particle it can see (44 deg) but not the one beyond the border (48 deg)."""
+    from systems.camera_view import CameraView
+
+    K = np.array([[50.0, 0, 49.5], [0, 50.0, 49.5], [0, 0, 1]])  # 100 x 100, +-45 deg
+    view = CameraView(K, 100, 100, F.R_QC(0.0, 0.0), np.zeros(3))
+    for camera, survivors in ((view, {48}), (None, set())):
+        rig = MapRig(quiet(), view=camera)
+        rig.measure_once(_at_azimuth(44.0), _at_azimuth(48.0))
+        rig.measure_once(_at_azimuth(42.0))
+        P, _ = rig.particles()
+        azimuths = set(np.round(np.degrees(np.arctan2(P[:, 1], P[:, 0]))).astype(int))
+        assert azimuths == survivors | {42}, (camera, azimuths)
+
+
+def test_a_full_pool_gives_up_redundant_particles_before_a_cells_nearest():
+    """Pool full: a new frame replaces the particles beyond the ``particles_per_point``
+    nearest of their cell first, even when a cell's nearest are the oldest."""
+    rig = MapRig(quiet(capacity=480, particles_per_point=10))
+    # oldest frame: one cell (5 deg) with its nearest point and 20 farther ones (210 slots)
+    rig.measure_once(_at_azimuth(5.0, 1.0), *[_at_azimuth(5.0, 1.5 + 0.01 * i) for i in range(20)])
+    rig.measure_once(*[_at_azimuth(-175.0 + 10 * k) for k in range(17)])        # 170 slots
+    rig.measure_once(*[_at_azimuth(-175.0 + 10 * k) for k in range(19, 31)])    # 120: 20 too many
+    P, _ = rig.particles()
+    d = np.linalg.norm(P, axis=1)
+    assert len(P) == 480 and np.count_nonzero(np.isclose(d, 1.0)) == 10
+    assert np.count_nonzero(np.isclose(d, 2.0)) == 290

@@ -70,3 +70,84 @@ def test_pan_scanning_widens_the_map():
     azimuth around the UAV (measured over 20 s: 118.6 deg with, 81.5 deg without)."""
     with_pan, without_pan = _coverage(True), _coverage(False)
     assert with_pan > 1.25 * without_pan, (with_pan, without_pan)
+
+
+#: the column's centre in W and the camera's horizontal half field of view around its
+#: 45 deg mount [deg] (portrait 240 x 320 at 58 deg vertical: ~45 deg horizontal)
+COLUMN_CENTRE_W = np.array([0.3, -0.2])
+CAMERA_AZIMUTH_DEG, CAMERA_HALF_FOV_DEG = 45.0, 22.5
+
+SIDEWAYS_AFTER_A_TURN = [
+    "output.recording=false", "duration_s=11", "velocity_source.kind=ideal",
+    "supervisor.takeoff_time_s=1.0",
+    # the column 1.6 m away, 45 deg right of the nose: in the middle of the camera's view
+    "vehicle.initial_position_m=[-0.83, 0.93, 0.0]", "vehicle.initial_yaw_deg=0",
+    # turn 45 deg left (the column leaves the view: 90 deg right), then slide right at it
+    "operator.script=[{t: 0, v: [0,0,0], psi_dot: 0}, {t: 4.0, v: [0,0,0], psi_dot: -0.785},"
+    " {t: 5.0, v: [0,0,0], psi_dot: 0}, {t: 5.3, v: [0,0.5,0], psi_dot: 0}]",
+]
+
+
+@pytest.fixture(scope="module")
+def sideways_after_a_turn():
+    return simulate(load_scenario(None, SIDEWAYS_AFTER_A_TURN))
+
+
+def test_sideways_approach_from_memory_does_not_collide(sideways_after_a_turn):
+    """Sec. V: the map remembers the column the camera saw before the turn, so the
+    avoidance stops a sideways approach it cannot see (measured: min 0.455 m true,
+    0.422 m estimated; before the map limited its overwrites to the camera's view, the
+    column was forgotten at the view's border and hit at 0.27 m)."""
+    run = sideways_after_a_turn
+    truth = run.signals["true_position"]
+    yaw = run.signals["true_euler"].at(truth.t)[:, 2]
+    to_column = COLUMN_CENTRE_W - truth.data[:, :2]
+    # bearing of the column from the nose, positive to the right (NED psi; W is NWU)
+    bearing = np.degrees(np.arctan2(-to_column[:, 1], to_column[:, 0])) - np.degrees(yaw)
+    approach = truth.t >= 5.3
+    assert np.all(bearing[approach] > CAMERA_AZIMUTH_DEG + CAMERA_HALF_FOV_DEG + 10), \
+        "premise: the column is outside the camera's view during the approach"
+    assert np.all(np.abs(bearing[truth.t < 3.9] - 45.0) < 10), "premise: seen before the turn"
+    metrics = run.metrics
+    assert metrics["collisions"] == 0
+    assert metrics["min_true_obstacle_distance_m"] >= 0.35
+    assert run.signals["v_o"].data[:, 1].min() < -0.2, "the avoidance opposed the slide"
+
+
+DEPTH_FAULTS = [
+    "output.recording=false", "duration_s=11.5", "supervisor.takeoff_time_s=1.0",
+    "vehicle.initial_position_m=[-4.0, 1.5, 0.0]", "vehicle.initial_yaw_deg=-45",
+    "operator.script=[{t: 0, v: [0,0,0], psi_dot: 0}, {t: 2.5, v: [0.3,0,0], psi_dot: 0}]",
+    "faults=[{signal: camera.depth_image, start_s: 5.0, end_s: 5.1, value: .nan},"
+    " {signal: camera.depth_image, start_s: 6.0, end_s: 6.1, value: 0.0},"
+    " {signal: camera.depth_image, start_s: 7.0, end_s: 9.0, value: 0.05, pixel: [120, 160]},"
+    " {signal: camera.depth_image, start_s: 10.0, end_s: 10.5, missing: true},"
+    " {signal: camera.color_image, start_s: 10.0, end_s: 10.5, missing: true}]",
+]
+
+
+@pytest.fixture(scope="module")
+def depth_faults():
+    return simulate(load_scenario(None, DEPTH_FAULTS))
+
+
+def test_bad_depth_frames_are_handled_and_logged(depth_faults):
+    """The full loop (odometry in the loop) through an all-NaN depth frame, an all-zero
+    one, a 0.05 m outlier pixel for 2 s and 0.5 s of frames that never arrive: no
+    phantom obstacle stops the vehicle, the missing frames are counted, nothing NaN
+    reaches a rotor, and it keeps flying."""
+    run = depth_faults
+    metrics, s = run.metrics, run.signals
+    assert metrics["collisions"] == 0 and metrics["nan_events"] == 0
+    assert np.isfinite(s["rotor_command"].data).all()
+    missing = s["missing_depth_frames"].data[-1, 0]
+    assert missing == 15, "0.5 s of frames at 30 Hz counted as missing"
+    assert s["odometry_failures"].data[-1, 0] >= missing
+    v = s["true_v_H"]
+    for start, end in ((5.0, 5.6), (6.0, 6.6), (7.0, 9.0), (10.0, 11.0)):
+        window = (v.t >= start) & (v.t < end)
+        assert v.data[window, 0].mean() > 0.8 * 0.3, f"slowed down by the fault at {start} s"
+    v_o = s["v_o"]
+    assert np.abs(v_o.data[(v_o.t >= 7.0) & (v_o.t < 9.0)]).max() < 0.02, "the outlier became an obstacle"
+    z = s["true_position"].data[:, 2]
+    assert np.abs(z[s["true_position"].t > 3.0] - 1.0).max() < 0.15

@@ -170,3 +170,34 @@ def test_frustum_corners_span_the_field_of_view():
     fov_y = np.degrees(2 * np.arctan(corners[1].max() / 2.0))
     fov_x = np.degrees(2 * np.arctan(corners[0].max() / 2.0))
     assert fov_y == pytest.approx(58.0, abs=0.1) and fov_x == pytest.approx(45.0, abs=1.0)
+
+
+def test_map_particles_are_placed_in_the_world_and_coloured_by_age():
+    """The per-cell nearest particles (in H) appear at ^W p_Q + R_H^W ^H p, in the sphere
+    pool of their age class; a particle that ages moves to the older class's sphere."""
+    from uavdiagram.signals import Signal
+
+    n_cells, cell = 4, 2
+    rows = np.full((2, n_cells, 5), np.nan)
+    rows[:, :, 4] = 0.0
+    rows[0, cell] = [1.0, 0.0, 0.0, 0.1, 1.0]   # fresh, 1 m ahead (H: x forward)
+    rows[1, cell] = [1.0, 0.5, 0.0, 3.0, 1.0]   # old, ahead and to the right
+    map_cells = Signal(np.array([0.0, 1.0]), rows.reshape(2, -1), [], "m, s (H)")
+    quaternion_yaw_90_left = [np.cos(np.pi / 4), 0.0, 0.0, np.sin(np.pi / 4)]  # about z_W (up)
+    body = np.array([[1.0, 0, 0, 0, 0, 0, 1.0] + [0] * 6, quaternion_yaw_90_left + [0, 0, 1.0] + [0] * 6])
+    body_state = Signal(np.array([0.0, 1.0]), body, [], "SI")
+    meshcat = Meshcat()
+    meshcat.StartRecording(frames_per_second=30.0)
+    meshcat.StopRecording()
+    recording.add_map_particles(meshcat, meshcat.get_mutable_recording(), map_cells, body_state)
+    meshcat.PublishRecording()
+    cmds = commands(meshcat.StaticHtml())
+    anim = tracks(cmds)
+    spheres = {c["path"] for c in cmds if c["type"] == "set_object"}
+    assert len(spheres) == n_cells * len(recording.PARTICLE_AGE_CLASSES)
+    fresh, old = f"{recording.PARTICLES_PATH}/0/{cell}", f"{recording.PARTICLES_PATH}/2/{cell}"
+    assert anim[(fresh, ".visible")] == {0: True, 30: False}
+    assert anim[(old, ".visible")] == {0: False, 30: True}
+    np.testing.assert_allclose(anim[(fresh, ".position")][0], [1.0, 0.0, 1.0], atol=1e-9)
+    # yawed 90 deg left (psi = -90 deg, NED): forward is +y_W, right (+y_H) is +x_W
+    np.testing.assert_allclose(anim[(old, ".position")][30], [0.5, 1.0, 1.0], atol=1e-9)

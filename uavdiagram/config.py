@@ -154,6 +154,11 @@ class FaultConfig:
     """End of the window [s]."""
     value: float = float("nan")
     """Value the signal takes inside the window (nan, inf, 0, ...)."""
+    pixel: list[int] = field(default_factory=list)
+    """Images only: (u, v) of the one pixel that takes ``value`` (empty: every pixel),
+    e.g. a 0.05 m depth outlier."""
+    missing: bool = False
+    """Images only: no frame arrives inside the window (the image is empty, 0 x 0)."""
 
 
 @dataclass
@@ -164,6 +169,9 @@ class OutputConfig:
     """Sampling period of the signal log [s]."""
     proximity_period_s: float = 0.02
     """Sampling period of the ground-truth distance/contact queries [s]."""
+    map_log_period_s: float = 0.1
+    """Sampling period of the obstacle map's per-cell nearest particles (``map_cells``,
+    shown in the recording) [s]."""
     recording: bool = True
     """Write recording.html (Meshcat recording, standalone)."""
     recording_fps: float = 30.0
@@ -217,6 +225,9 @@ class ScenarioConfig:
             if fault.signal not in FAULT_SIGNALS:
                 raise ValueError(f"faults: unknown signal {fault.signal!r}; "
                                  f"choose from {sorted(FAULT_SIGNALS)}")
+            if (fault.pixel or fault.missing) and isinstance(FAULT_SIGNALS[fault.signal], int):
+                raise ValueError(f"faults: 'pixel' and 'missing' apply to camera images, "
+                                 f"not to {fault.signal!r}")
 
 
 def _validate_nested(config) -> None:

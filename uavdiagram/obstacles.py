@@ -12,8 +12,9 @@ the operator's v_d itself (it limits the approach speed along each obstacle dire
 from pydrake.systems.framework import OutputPort
 from pydrake.systems.primitives import Adder
 
+from systems.camera_view import CameraView
 from systems.obstacle_avoidance import ObstacleAvoidance
-from systems.obstacle_map import ObstacleMap
+from systems.obstacle_map import PARTICLE_FIELDS, ObstacleMap
 from systems.obstacle_sectors import ObstacleSectors
 from uavdiagram.wiring import Wiring
 
@@ -27,11 +28,13 @@ def add_obstacle_avoidance(w: Wiring, depth_image: OutputPort, K, vehicle, attit
     sectors = w.add("obstacle_sectors", ObstacleSectors(
         settings.sectors, K, rgbd.width, rgbd.height, period, tick, vehicle.R_QC, vehicle.p_QC))
     n_points = settings.sectors.n_sectors * settings.sectors.m_sectors
-    local_map = w.add("obstacle_map", ObstacleMap(settings.map, n_points, period, 2 * tick))
-    avoidance = w.add("obstacle_avoidance", ObstacleAvoidance(settings.map.capacity, settings.avoidance))
+    view = CameraView(K, rgbd.width, rgbd.height, vehicle.R_QC, vehicle.p_QC)
+    local_map = w.add("obstacle_map", ObstacleMap(settings.map, n_points, period, 2 * tick, view))
+    avoidance = w.add("obstacle_avoidance", ObstacleAvoidance(local_map.n_cells, settings.avoidance))
     builder.Connect(depth_image, sectors.GetInputPort("depth_image"))
     builder.Connect(attitude.GetOutputPort("phi_theta"), sectors.GetInputPort("phi_theta_hat"))
     builder.Connect(sectors.GetOutputPort("points"), local_map.GetInputPort("points"))
+    builder.Connect(sectors.GetOutputPort("frame_attitude"), local_map.GetInputPort("frame_attitude"))
     builder.Connect(v_hat, local_map.GetInputPort("v_hat"))
     builder.Connect(attitude.GetOutputPort("psi_dot_hat"), local_map.GetInputPort("psi_dot_hat"))
     builder.Connect(local_map.GetOutputPort("obstacle_points"), avoidance.GetInputPort("obstacle_points"))
@@ -43,6 +46,11 @@ def add_obstacle_avoidance(w: Wiring, depth_image: OutputPort, K, vehicle, attit
     w.log("map_closest", local_map.GetOutputPort("closest"), ["x", "y", "z", "distance"], "m (H)",
           period=config.output.proximity_period_s)
     w.log("map_coverage", local_map.GetOutputPort("azimuth_coverage_deg"), ["coverage"], "deg",
+          period=config.output.proximity_period_s)
+    w.log("map_cells", local_map.GetOutputPort("cell_nearest"),
+          [f"{cell}_{name}" for cell in range(local_map.n_cells) for name in PARTICLE_FIELDS],
+          "m, s (H)", period=config.output.map_log_period_s)
+    w.log("missing_depth_frames", sectors.GetOutputPort("missing_frames"), ["count"], "1",
           period=config.output.proximity_period_s)
     w.log("map_particles", local_map.GetOutputPort("n_particles"), ["count"], "1",
           period=config.output.proximity_period_s)

@@ -10,6 +10,8 @@ from the logged ground-truth body state onto the same frames:
   down, portrait), drawn from the camera centre out to the depth model's farthest
   valid depth, with the nearest valid depth marked;
 - a trail of the vehicle's past positions, one sphere every ``TRAIL_PERIOD_S``;
+- the obstacle map (Sec. V): each cell's nearest particle (the logged ``map_cells``,
+  in H) placed in the world at the vehicle's logged pose, coloured by its age;
 
 then hides the ceiling, aims the initial view at the flown path and writes the HTML.
 
@@ -26,7 +28,8 @@ from pydrake.geometry import Meshcat, MeshcatAnimation, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import CameraConfig
 
-from systems.frames import R_WB_from_quaternion, X_BC
+from systems.frames import R_WB_from_quaternion, R_WH, X_BC, psi_from_quaternion_WB
+from systems.obstacle_map import unpack_particles
 from uavdiagram.config import CameraSettings
 from uavdiagram.signals import Signal
 from uavdiagram.vehicle import Vehicle
@@ -45,6 +48,12 @@ FRUSTUM_RGBA = Rgba(0.1, 0.55, 1.0, 1.0)
 FRUSTUM_FACE_RGBA = Rgba(0.1, 0.55, 1.0, 0.12)
 TRAIL_RGBA = Rgba(1.0, 0.5, 0.0, 1.0)
 TRAIL_RADIUS_M = 0.025
+PARTICLES_PATH = f"{RECORDING_PREFIX}/obstacle_map"
+PARTICLE_RADIUS_M = 0.03
+#: age classes of the map particles: (oldest age in the class [s], colour); fresh ones red
+#: like the paper's onboard view (Figs. 9-10), fading to grey as they age unseen
+PARTICLE_AGE_CLASSES = ((0.5, Rgba(0.95, 0.1, 0.1, 1.0)), (2.0, Rgba(1.0, 0.55, 0.1, 1.0)),
+                        (np.inf, Rgba(0.55, 0.55, 0.6, 1.0)))
 TRAIL_PERIOD_S = 0.25
 """Time between two trail spheres [s]."""
 TRAIL_POOL = 120
@@ -69,6 +78,8 @@ def write_recording(meshcat: Meshcat, signals: dict[str, Signal], vehicle: Vehic
     add_camera_frustum(meshcat, animation, [X @ X_BC_ for X in X_WB], camera)
     positions = np.array([X.translation() for X in X_WB])
     add_trail(meshcat, animation, times, positions)
+    if "map_cells" in signals:
+        add_map_particles(meshcat, animation, signals["map_cells"], signals["body_state"])
     for name in HIDDEN_IN_RECORDING:
         if meshcat.HasPath(f"{VISUALIZER_PREFIX}/{name}"):
             meshcat.SetProperty(f"{VISUALIZER_PREFIX}/{name}", "visible", False)
@@ -137,6 +148,39 @@ def add_trail(meshcat: Meshcat, animation: MeshcatAnimation, times: np.ndarray,
                 animation.SetTransform(k - 1, sphere, RigidTransform(positions[frames[j - 1]]))
             animation.SetTransform(k, sphere, RigidTransform(positions[k]))
             animation.SetProperty(k, sphere, "visible", True)
+
+
+def add_map_particles(meshcat: Meshcat, animation: MeshcatAnimation, map_cells: Signal,
+                      body_state: Signal) -> None:
+    """The map's per-cell nearest particles as spheres, one pool per age class and cell:
+    at each logged map sample the sphere of the particle's cell and age class is keyed at
+    ^W p = ^W p_Q + R_H^W ^H p (H from the logged body pose: display only) and shown; the
+    cell's other spheres are hidden. Keys are set only where a sphere changes."""
+    fps = animation.frames_per_second()
+    frames = np.floor(map_cells.t * fps + 1e-6).astype(int)
+    pose = body_state.at(map_cells.t)
+    n_cells = map_cells.data.shape[1] // 5
+    shown = np.zeros((len(PARTICLE_AGE_CLASSES), n_cells), dtype=bool)
+    limits = np.array([limit for limit, _ in PARTICLE_AGE_CLASSES])
+    for c, (_, rgba) in enumerate(PARTICLE_AGE_CLASSES):
+        for cell in range(n_cells):
+            path = f"{PARTICLES_PATH}/{c}/{cell}"
+            meshcat.SetObject(path, Sphere(PARTICLE_RADIUS_M), rgba)
+            meshcat.SetProperty(path, "visible", False)
+            animation.SetProperty(0, path, "visible", False)
+    for k, row, x in zip(frames, map_cells.data, pose):
+        P_H, age, valid = unpack_particles(row)
+        p_W = x[4:7] + (R_WH(psi_from_quaternion_WB(x[0:4])) @ P_H.T).T
+        age_class = np.searchsorted(limits, np.where(valid, age, np.inf))
+        now = np.zeros_like(shown)
+        now[age_class[valid], np.flatnonzero(valid)] = True
+        for c, cell in zip(*np.nonzero(now | shown)):
+            path = f"{PARTICLES_PATH}/{c}/{cell}"
+            if now[c, cell]:
+                animation.SetTransform(k, path, RigidTransform(p_W[cell]))
+            if now[c, cell] != shown[c, cell]:
+                animation.SetProperty(k, path, "visible", bool(now[c, cell]))
+        shown = now
 
 
 def set_initial_view(meshcat: Meshcat, positions: np.ndarray) -> None:

@@ -44,7 +44,8 @@ class Wiring:
             else:
                 rgbd = self.config.camera.rgbd
                 image = (ImageRgba8U if kind == "color" else ImageDepth32F)(rgbd.width, rgbd.height)
-                injector = ImageFault(image, fault.start_s, fault.end_s, fault.value)
+                injector = ImageFault(image, fault.start_s, fault.end_s, fault.value,
+                                      fault.pixel or None, fault.missing)
             self.add(f"fault_{signal}_{i}", injector)
             self.builder.Connect(port, injector.get_input_port())
             port = injector.get_output_port()
