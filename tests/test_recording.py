@@ -201,3 +201,16 @@ def test_map_particles_are_placed_in_the_world_and_coloured_by_age():
     np.testing.assert_allclose(anim[(fresh, ".position")][0], [1.0, 0.0, 1.0], atol=1e-9)
     # yawed 90 deg left (psi = -90 deg, NED): forward is +y_W, right (+y_H) is +x_W
     np.testing.assert_allclose(anim[(old, ".position")][30], [0.5, 1.0, 1.0], atol=1e-9)
+
+
+def test_live_view_shows_the_map_while_the_run_goes_on():
+    """The map's particles are published to the live Meshcat during the run (and the
+    live cloud is replaced by the animated pool in the recording)."""
+    from uavdiagram.live_map import LIVE_MAP_PATH
+    from uavdiagram.run import simulate
+
+    config = load_scenario(None, ("duration_s=1.5", "velocity_source.kind=ideal",
+                                  "output.plots=false", "supervisor.takeoff_time_s=0.5"))
+    result = simulate(config, record=True)
+    assert result.sim.meshcat.HasPath(LIVE_MAP_PATH)
+    assert result.signals["map_particles"].data[-1, 0] > 0

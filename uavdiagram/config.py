@@ -31,6 +31,8 @@ from systems.imu_model import ImuParams
 from systems.obstacle_avoidance import ObstacleAvoidanceParams
 from systems.obstacle_map import ObstacleMapParams
 from systems.obstacle_sectors import ObstacleSectorsParams
+from systems.operator_view import OperatorViewParams
+from systems.pan_compensator import PanCompensatorParams
 from systems.operator_hand import HandCommand, OperatorHandParams, validate_script
 from systems.reference_generator import ReferenceGeneratorParams
 from systems.rgbd_odometry import RgbdOdometryParams
@@ -172,12 +174,27 @@ class OutputConfig:
     map_log_period_s: float = 0.1
     """Sampling period of the obstacle map's per-cell nearest particles (``map_cells``,
     shown in the recording) [s]."""
+    operator_video: bool = True
+    """Write operator_view.mp4 (the compensated operator view, Sec. VI-B) when the
+    camera and the visual feedback are on."""
     recording: bool = True
     """Write recording.html (Meshcat recording, standalone)."""
     recording_fps: float = 30.0
     """Frame rate of the Meshcat recording [1/s]."""
     plots: bool = True
     """Write PNG plots."""
+
+
+@dataclass
+class VisualFeedbackConfig:
+    """The operator's compensated view (Sec. VI-B, Fig. 5); needs the camera."""
+
+    enabled: bool = True
+    """Build the pan compensator and the operator view."""
+    compensator: PanCompensatorParams = field(default_factory=PanCompensatorParams)
+    view: OperatorViewParams = field(default_factory=OperatorViewParams)
+    snapshot_times_s: list[float] = field(default_factory=list)
+    """Times [s] at which the run writes a PNG snapshot of the operator view."""
 
 
 @dataclass
@@ -202,6 +219,7 @@ class ScenarioConfig:
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
     haptic: HapticConfig = field(default_factory=HapticConfig)
+    visual_feedback: VisualFeedbackConfig = field(default_factory=VisualFeedbackConfig)
     faults: list[FaultConfig] = field(default_factory=list)
     output: OutputConfig = field(default_factory=OutputConfig)
 

@@ -12,6 +12,7 @@ the ``ideal`` velocity source).
 
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -32,9 +33,11 @@ from systems.velocity_script import VelocityScript
 from uavdiagram.config import ScenarioConfig
 from uavdiagram.flight_core import add_ideal_velocity_source, add_onboard_estimation, add_tracker
 from uavdiagram.haptic_operator import add_haptic_operator
+from uavdiagram.live_map import LiveMapParticles
 from uavdiagram.obstacles import add_obstacle_avoidance
 from uavdiagram.rendering import add_render_engine
 from uavdiagram.vehicle import Vehicle, add_actuation_and_imu, load_vehicle, set_initial_pose
+from uavdiagram.visual_feedback import add_visual_feedback
 from uavdiagram.wiring import LoggedSignal, Wiring
 from uavdiagram.world import WorldInfo, add_world
 
@@ -68,8 +71,10 @@ def _xyz(prefix: str) -> list[str]:
     return [f"{prefix}_{a}" for a in "xyz"]
 
 
-def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = None) -> SimulationDiagram:
-    """Assembles the closed-loop diagram of ``config`` (camera and Meshcat optional)."""
+def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = None,
+                             video_dir: Path | None = None) -> SimulationDiagram:
+    """Assembles the closed-loop diagram of ``config`` (camera and Meshcat optional; with
+    ``video_dir`` and ``output.operator_video``, the operator view's video is written there)."""
     builder = DiagramBuilder()
     w = Wiring(builder, config)
     plant, scene_graph = AddMultibodyPlant(config.plant, builder)
@@ -89,6 +94,11 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     if camera is not None and config.obstacles.enabled:
         v_command = add_obstacle_avoidance(w, camera.depth_image, camera.K, vehicle, attitude,
                                            v_hat, v_command)
+    if camera is not None and config.visual_feedback.enabled:
+        map_cells = (w.systems["obstacle_map"].GetOutputPort("cell_nearest")
+                     if "obstacle_map" in w.systems else None)
+        add_visual_feedback(w, camera.color_image, camera.K, vehicle, onboard, map_cells,
+                            video_dir if config.output.operator_video else None)
     builder.Connect(v_command, supervisor.GetInputPort("v_command"))
     builder.Connect(psi_dot_command, supervisor.GetInputPort("psi_dot_command"))
     builder.Connect(v_hat, supervisor.GetInputPort("v_hat"))
@@ -124,6 +134,12 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
           period=config.output.proximity_period_s)
 
     w.add_loggers()
+    if meshcat is not None and "obstacle_map" in w.systems:
+        live_map = w.add("live_map_particles", LiveMapParticles(
+            meshcat, w.systems["obstacle_map"].n_cells, config.output.map_log_period_s))
+        builder.Connect(w.systems["obstacle_map"].GetOutputPort("cell_nearest"),
+                        live_map.GetInputPort("cell_nearest"))
+        builder.Connect(body_state, live_map.GetInputPort("body_state"))
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, MeshcatVisualizerParams(
             role=Role.kIllustration, publish_period=1.0 / config.output.recording_fps))

@@ -48,8 +48,57 @@ def _obstacle_metrics(signals: dict[str, Signal], t: np.ndarray, d_true: np.ndar
     }
 
 
-def compute_metrics(signals: dict[str, Signal], wall_time_s: float) -> dict:
-    """The metrics of one run."""
+#: the pan frequency estimate has converged once within this relative error
+PAN_LOCK_TOLERANCE = 0.02
+
+
+def _centred_mean(x: np.ndarray, n: int) -> np.ndarray:
+    """Mean of x over the n samples centred on each (NaN where the window is incomplete)."""
+    out = np.full(len(x), np.nan)
+    if n < 1 or len(x) < n:
+        return out
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    half = n // 2
+    out[half:len(x) - (n - 1 - half)] = (c[n:] - c[:-n]) / n
+    return out
+
+
+def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.ndarray) -> dict:
+    """The pan compensator (Sec. VI-B) against ground truth (evaluation only): the
+    commanded pan frequency omega and the true pan displacement, the true yaw minus its
+    mean over one pan period centred on each sample (the centre of the oscillation).
+    ``pan_convergence_s``: from the start of the pan (entering FLYING) to the first
+    locked sample within ``PAN_LOCK_TOLERANCE`` of omega; the other two over the flying
+    samples from one pan period after it (the band-pass settles in 1 / (zeta omega) and
+    psi_hat_s fades in after the lock)."""
+    generator = config.reference.generator
+    if not (config.operator.kind == "haptic" and generator.pan_scanning and "psi_hat_s" in signals
+            and flying.any()):
+        return {}
+    omega = generator.omega
+    omega_hat = signals["pan_omega_hat"].at(t)[:, 0]
+    locked = signals["pan_locked"].at(t)[:, 0] > 0.5
+    converged = flying & locked & (np.abs(omega_hat / omega - 1.0) < PAN_LOCK_TOLERANCE)
+    t_start = t[np.argmax(flying)]
+    if not converged.any():
+        return {"pan_convergence_s": float("inf")}
+    t_converged = t[np.argmax(converged)]
+    after = flying & (t >= t_converged + 2 * np.pi / omega)
+    psi = np.unwrap(signals["true_euler"].at(t)[:, 2])
+    window = int(round(2 * np.pi / omega / np.mean(np.diff(t))))
+    displacement = psi - _centred_mean(psi, window)
+    whole_window = _centred_mean(flying.astype(float), window) > 1.0 - 1e-9
+    residual = (displacement - signals["psi_hat_s"].at(t)[:, 0])[after & whole_window]
+    return {
+        "pan_convergence_s": float(t_converged - t_start),
+        "pan_frequency_error_rel": float(np.mean(np.abs(omega_hat[after] / omega - 1.0))),
+        "operator_view_residual_yaw_deg": float(np.degrees(np.sqrt(np.mean(residual ** 2))))
+        if residual.size else float("nan"),
+    }
+
+
+def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> dict:
+    """The metrics of one run of ``config``."""
     t = signals["body_state"].t
     sim_time = float(t[-1]) if t.size else 0.0
     flying = flying_mask(signals, t)
@@ -84,6 +133,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float) -> dict:
         "odometry_failures": int(signals["odometry_failures"].data[-1, 0])
         if "odometry_failures" in signals else 0,
         **obstacle,
+        **_pan_metrics(signals, config, t, flying),
         "flying_time_s": float(np.count_nonzero(flying_mask(signals, t, 0.0)) * np.mean(np.diff(t)))
         if t.size > 1 else 0.0,
         "final_mode": FlightMode(int(signals["mode"].data[-1, 0])).name,

@@ -31,6 +31,7 @@ from pydrake.systems.sensors import CameraConfig
 from systems.frames import R_WB_from_quaternion, R_WH, X_BC, psi_from_quaternion_WB
 from systems.obstacle_map import unpack_particles
 from uavdiagram.config import CameraSettings
+from uavdiagram.live_map import LIVE_MAP_PATH, PARTICLE_AGE_CLASSES, particle_age_class
 from uavdiagram.signals import Signal
 from uavdiagram.vehicle import Vehicle
 
@@ -50,10 +51,6 @@ TRAIL_RGBA = Rgba(1.0, 0.5, 0.0, 1.0)
 TRAIL_RADIUS_M = 0.025
 PARTICLES_PATH = f"{RECORDING_PREFIX}/obstacle_map"
 PARTICLE_RADIUS_M = 0.03
-#: age classes of the map particles: (oldest age in the class [s], colour); fresh ones red
-#: like the paper's onboard view (Figs. 9-10), fading to grey as they age unseen
-PARTICLE_AGE_CLASSES = ((0.5, Rgba(0.95, 0.1, 0.1, 1.0)), (2.0, Rgba(1.0, 0.55, 0.1, 1.0)),
-                        (np.inf, Rgba(0.55, 0.55, 0.6, 1.0)))
 TRAIL_PERIOD_S = 0.25
 """Time between two trail spheres [s]."""
 TRAIL_POOL = 120
@@ -72,6 +69,7 @@ def write_recording(meshcat: Meshcat, signals: dict[str, Signal], vehicle: Vehic
     ``signals["body_state"]``, hides the ceiling, sets the initial view and writes the
     standalone HTML to ``path``."""
     meshcat.StopRecording()
+    meshcat.Delete(LIVE_MAP_PATH)  # the live point cloud is not animated; the pool below is
     animation = meshcat.get_mutable_recording()
     times, X_WB = body_poses_at_frames(signals["body_state"], animation.frames_per_second())
     X_BC_ = X_BC(vehicle.R_QC, vehicle.p_QC)
@@ -161,7 +159,6 @@ def add_map_particles(meshcat: Meshcat, animation: MeshcatAnimation, map_cells: 
     pose = body_state.at(map_cells.t)
     n_cells = map_cells.data.shape[1] // 5
     shown = np.zeros((len(PARTICLE_AGE_CLASSES), n_cells), dtype=bool)
-    limits = np.array([limit for limit, _ in PARTICLE_AGE_CLASSES])
     for c, (_, rgba) in enumerate(PARTICLE_AGE_CLASSES):
         for cell in range(n_cells):
             path = f"{PARTICLES_PATH}/{c}/{cell}"
@@ -171,7 +168,7 @@ def add_map_particles(meshcat: Meshcat, animation: MeshcatAnimation, map_cells: 
     for k, row, x in zip(frames, map_cells.data, pose):
         P_H, age, valid = unpack_particles(row)
         p_W = x[4:7] + (R_WH(psi_from_quaternion_WB(x[0:4])) @ P_H.T).T
-        age_class = np.searchsorted(limits, np.where(valid, age, np.inf))
+        age_class = particle_age_class(np.where(valid, age, np.inf))
         now = np.zeros_like(shown)
         now[age_class[valid], np.flatnonzero(valid)] = True
         for c, cell in zip(*np.nonzero(now | shown)):

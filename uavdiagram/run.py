@@ -34,10 +34,12 @@ def _progress(t: float, duration: float, wall: float) -> None:
           flush=True)
 
 
-def simulate(config: ScenarioConfig, record: bool = False, progress: bool = False) -> RunResult:
-    """Builds and simulates ``config``; optionally records Meshcat and reports progress."""
+def simulate(config: ScenarioConfig, record: bool = False, progress: bool = False,
+             video_dir: Path | None = None) -> RunResult:
+    """Builds and simulates ``config``; optionally records Meshcat, writes the operator
+    view's video into ``video_dir`` and reports progress."""
     meshcat = Meshcat() if record else None
-    sim_diagram = build_simulation_diagram(config, meshcat)
+    sim_diagram = build_simulation_diagram(config, meshcat, video_dir)
     context = sim_diagram.create_context()
     simulator = Simulator(sim_diagram.diagram, context)
     ApplySimulatorConfig(config.simulator, simulator)
@@ -56,8 +58,10 @@ def simulate(config: ScenarioConfig, record: bool = False, progress: bool = Fals
     wall = time.perf_counter() - start
     if progress:
         print(file=sys.stderr)
+    if "operator_video" in sim_diagram.systems:
+        sim_diagram.systems["operator_video"].close()
     signals = collect(sim_diagram, context)
-    return RunResult(config, signals, compute_metrics(signals, wall), sim_diagram)
+    return RunResult(config, signals, compute_metrics(signals, wall, config), sim_diagram)
 
 
 def save_log(signals: dict[str, Signal], path: Path) -> None:
@@ -84,7 +88,7 @@ def run_scenario(config: ScenarioConfig, out_dir: Path, progress: bool = True) -
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    result = simulate(config, record=config.output.recording, progress=progress)
+    result = simulate(config, record=config.output.recording, progress=progress, video_dir=out_dir)
     save_log(result.signals, out_dir / "log.npz")
     (out_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
     if config.output.plots:

@@ -1,0 +1,136 @@
+"""Video sink: appends an ImageRgba8U stream to an mp4 file, with optional PNG snapshots.
+
+Records what the operator sees (``OperatorView.view``, paper Sec. VI-B, Figs. 9-10) or
+any other colour image port. A periodic publish event (``period_s``, ``offset_s``) reads
+the ``image`` input and appends it to the video through ``cv2.VideoWriter`` at
+fps = 1 / ``period_s``. The writer opens lazily at the first frame, whose size fixes the
+video's (padded to even width and height, which the encoder needs); later frames of
+another size are resized to it, an empty frame repeats the last one. At the first
+publish at or after each of ``snapshot_times_s`` the frame is also saved as
+``snapshot_<t>s.png`` (``t`` the requested time, ``%g``) in ``snapshot_dir``.
+
+fourcc: 'mp4v' (MPEG-4 Part 2) by default. The opencv-python wheels ship FFmpeg without
+an H.264 encoder, so 'avc1' fails to open there; a tuple of codes is tried in order
+(e.g. ``("avc1", "mp4v")`` where an H.264 build may be present).
+
+Call :meth:`VideoWriter.close` after the simulation to finalise the file. A finaliser
+closes it too when the system is garbage-collected or, at the latest, when the
+interpreter exits (a system inside a Diagram usually lives until then). The file and the snapshots are side
+effects of publishing, not Drake state: a second simulation with the same system keeps
+appending to the same, already open, file, and snapshots are taken once.
+"""
+
+import os
+import weakref
+
+import cv2
+import numpy as np
+
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem
+from pydrake.systems.sensors import ImageRgba8U
+
+
+class _Sink:
+    """The open cv2 writer, kept apart from the system so a finaliser can release it."""
+
+    def __init__(self):
+        self.writer = None
+
+    def release(self):
+        if self.writer is not None:
+            self.writer.release()
+            self.writer = None
+
+
+class VideoWriter(LeafSystem):
+    """Writes the ``image`` input (ImageRgba8U) to an mp4 at 1 / ``period_s`` fps.
+
+    .. pydrake_system::
+
+        name: VideoWriter
+        input_ports:
+        - image
+    """
+
+    def __init__(self, path, period_s: float, offset_s: float = 0.0, snapshot_times_s=(),
+                 snapshot_dir=None, fourcc="mp4v"):
+        super().__init__()
+        if not (np.isfinite(period_s) and period_s > 0):
+            raise ValueError("VideoWriter: period_s must be positive")
+        if not (np.isfinite(offset_s) and offset_s >= 0):
+            raise ValueError("VideoWriter: offset_s must be non-negative")
+        times = [float(t) for t in snapshot_times_s]
+        if not all(np.isfinite(t) and t >= 0 for t in times):
+            raise ValueError("VideoWriter: snapshot_times_s must be non-negative times [s]")
+        codes = (fourcc,) if isinstance(fourcc, str) else tuple(fourcc)
+        if not codes or not all(isinstance(c, str) and len(c) == 4 for c in codes):
+            raise ValueError("VideoWriter: fourcc must be a 4-character code or a tuple of them")
+        self.path = os.fspath(path)
+        self.period_s, self.fps = float(period_s), 1.0 / float(period_s)
+        self.snapshot_dir = os.fspath(snapshot_dir) if snapshot_dir is not None else (
+            os.path.dirname(os.path.abspath(self.path)))
+        self._codes = codes
+        self._pending = sorted(times)
+        #: (width, height) of the video once opened; the fourcc that opened it
+        self.frame_size, self.fourcc = None, None
+        self.frames_written = 0
+        self.snapshots = []
+        self._last = None
+        self._closed = False
+        self._sink = _Sink()
+        self._finalizer = weakref.finalize(self, _Sink.release, self._sink)
+        self._image = self.DeclareAbstractInputPort("image", AbstractValue.Make(ImageRgba8U()))
+        self.DeclarePeriodicPublishEvent(period_s, offset_s, self._publish)
+
+    def _open(self, width: int, height: int) -> None:
+        size = (width + width % 2, height + height % 2)
+        for code in self._codes:
+            writer = cv2.VideoWriter(self.path, cv2.VideoWriter_fourcc(*code), self.fps, size)
+            if writer.isOpened():
+                self._sink.writer, self.frame_size, self.fourcc = writer, size, code
+                return
+            writer.release()
+        raise RuntimeError(f"VideoWriter: cannot open '{self.path}' for writing with fourcc "
+                           f"{', '.join(self._codes)} at {size[0]}x{size[1]} (does the folder exist?)")
+
+    def _to_frame(self, rgba: np.ndarray) -> np.ndarray:
+        """BGR frame of the video's size: padded to even, or resized if the size differs."""
+        bgr = cv2.cvtColor(np.ascontiguousarray(rgba), cv2.COLOR_RGBA2BGR)
+        W, H = self.frame_size
+        h, w = bgr.shape[:2]
+        if (w, h) == (W, H):
+            return bgr
+        if (w + w % 2, h + h % 2) == (W, H):
+            return cv2.copyMakeBorder(bgr, 0, H - h, 0, W - w, cv2.BORDER_CONSTANT, value=0)
+        return cv2.resize(bgr, (W, H), interpolation=cv2.INTER_AREA)
+
+    def _publish(self, context):
+        if self._closed:
+            return
+        image = self._image.Eval(context)
+        rgba = image.data
+        if image.width() == 0 or image.height() == 0:
+            frame = self._last
+        else:
+            if self._sink.writer is None:
+                self._open(image.width(), image.height())
+            frame = self._to_frame(rgba)
+        if frame is None:
+            return
+        self._sink.writer.write(frame)
+        self._last = frame
+        self.frames_written += 1
+        t = context.get_time()
+        while self._pending and t >= self._pending[0] - 1e-9:
+            path = os.path.join(self.snapshot_dir, f"snapshot_{self._pending.pop(0):g}s.png")
+            if not cv2.imwrite(path, frame):
+                raise RuntimeError(f"VideoWriter: cannot write snapshot '{path}'")
+            self.snapshots.append(path)
+
+    def close(self) -> int:
+        """Finalises the file (idempotent); later frames are ignored. Returns the number
+        of frames written."""
+        self._closed = True
+        self._sink.release()
+        return self.frames_written

@@ -1,0 +1,50 @@
+"""The visual feedback in the closed loop (Sec. VI-B): the pan compensator locks onto
+the pan-scanning from the measured yaw rate alone, psi_hat_s follows the true pan
+displacement, and the run writes the compensated operator view as a video."""
+
+import cv2
+import numpy as np
+import pytest
+
+from uavdiagram.config import load_scenario
+from uavdiagram.run import simulate
+from uavdiagram.visual_feedback import VIDEO_NAME
+
+HOVER_WITH_PAN = [
+    "output.recording=false", "duration_s=24", "velocity_source.kind=ideal",
+    "operator.kind=haptic", "supervisor.takeoff_time_s=1.0",
+    "vehicle.initial_position_m=[-1.5, 2.5, 0.0]", "vehicle.initial_yaw_deg=-45",
+    "visual_feedback.snapshot_times_s=[12.0]",
+]
+
+
+@pytest.fixture(scope="module")
+def hover_with_pan(tmp_path_factory):
+    out = tmp_path_factory.mktemp("visual_feedback")
+    return simulate(load_scenario(None, HOVER_WITH_PAN), video_dir=out), out
+
+
+def test_pan_frequency_and_displacement_are_estimated(hover_with_pan):
+    """Paper Fig. 5 in the loop (A = 0.5 rad/s, omega = 1 rad/s: the yaw swings by
+    about +-0.5 rad): the frequency within 2 %, the displacement within 1.5 deg RMS."""
+    run, _ = hover_with_pan
+    m = run.metrics
+    assert m["pan_convergence_s"] < 3 * 2 * np.pi
+    assert m["pan_frequency_error_rel"] < 0.02
+    assert m["operator_view_residual_yaw_deg"] < 1.5
+    swing = run.signals["psi_hat_s"].data[run.signals["psi_hat_s"].t > 10.0, 0]
+    assert 0.4 < swing.max() < 0.65 and -0.65 < swing.min() < -0.4, "psi_hat_s swings like the yaw"
+
+
+def test_operator_view_video_and_snapshot_are_written(hover_with_pan):
+    run, out = hover_with_pan
+    video = cv2.VideoCapture(str(out / VIDEO_NAME))
+    frames = int(video.get(cv2.CAP_PROP_FRAME_COUNT))
+    ok, frame = video.read()
+    video.release()
+    assert ok and frames == pytest.approx(24 * 30, abs=2)
+    width, height = run.config.camera.rgbd.width, run.config.camera.rgbd.height
+    assert frame.shape[1] > width and frame.shape[0] > height, "a canvas larger than the image"
+    snapshots = list(out.glob("snapshot_*.png"))
+    assert len(snapshots) == 1 and cv2.imread(str(snapshots[0])) is not None
+    assert run.signals["view_bad_inputs"].data[-1, 0] == 0

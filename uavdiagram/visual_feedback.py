@@ -1,0 +1,56 @@
+"""The operator's visual feedback (paper Sec. VI-B, Fig. 5): the pan compensator on the
+measured yaw rate and the compensated operator view, optionally written to a video.
+
+    omega_m, phi_theta_hat --> PanCompensator --px--> OperatorView --view--> VideoWriter
+    color_image, phi_theta_hat, map cell_nearest ---------^
+
+The compensator runs at the IMU rate; the view just after each camera frame (one IMU
+tick after the frame instant, when the colour image is the new one) and the writer one
+tick later (Drake publishes before the updates of the same instant).
+"""
+
+import math
+from pathlib import Path
+
+from pydrake.systems.framework import OutputPort
+
+from systems.operator_view import OperatorView
+from systems.pan_compensator import PanCompensator, k_px_from_camera
+from systems.video_writer import VideoWriter
+from uavdiagram.wiring import Wiring
+
+VIDEO_NAME = "operator_view.mp4"
+
+
+def add_visual_feedback(w: Wiring, color_image: OutputPort, K, vehicle, onboard,
+                        map_cells: OutputPort | None, video_dir: Path | None) -> None:
+    """Wires the pan compensator and the operator view; with ``video_dir``, the video
+    writer (``operator_view.mp4`` and the configured snapshots)."""
+    config, builder = w.config, w.builder
+    settings, rgbd, tick = config.visual_feedback, config.camera.rgbd, config.imu.period_s
+    hfov = 2.0 * math.atan(rgbd.width / (2.0 * K[0, 0]))
+    k_px = k_px_from_camera(rgbd.width, hfov, math.radians(config.camera.pitch_down_deg))
+    compensator = w.add("pan_compensator", PanCompensator(k_px, settings.compensator))
+    builder.Connect(onboard.omega_m, compensator.GetInputPort("omega_m"))
+    builder.Connect(onboard.attitude.GetOutputPort("phi_theta"), compensator.GetInputPort("phi_theta_hat"))
+
+    n_particles = 0 if map_cells is None else map_cells.size() // 5
+    period = 1.0 / rgbd.fps
+    view = w.add("operator_view", OperatorView(settings.view, K, rgbd.width, rgbd.height,
+                                               vehicle.R_QC, vehicle.p_QC, period, tick, n_particles))
+    builder.Connect(color_image, view.GetInputPort("color_image"))
+    builder.Connect(compensator.GetOutputPort("px"), view.GetInputPort("px"))
+    builder.Connect(onboard.attitude.GetOutputPort("phi_theta"), view.GetInputPort("phi_theta_hat"))
+    if map_cells is not None:
+        builder.Connect(map_cells, view.GetInputPort("obstacle_particles"))
+    if video_dir is not None:
+        writer = w.add("operator_video", VideoWriter(
+            Path(video_dir) / VIDEO_NAME, period, 2 * tick, settings.snapshot_times_s, video_dir))
+        builder.Connect(view.GetOutputPort("view"), writer.GetInputPort("image"))
+
+    w.log("psi_hat_s", compensator.GetOutputPort("psi_hat_s"), ["psi_hat_s"], "rad")
+    w.log("px", compensator.GetOutputPort("px"), ["px"], "px")
+    w.log("pan_omega_hat", compensator.GetOutputPort("omega_hat"), ["omega_hat"], "rad/s")
+    w.log("pan_locked", compensator.GetOutputPort("locked"), ["locked"], "1")
+    w.log("pan_bad_samples", compensator.GetOutputPort("bad_samples"), ["count"], "1")
+    w.log("view_bad_inputs", view.GetOutputPort("bad_inputs"), ["count"], "1")
