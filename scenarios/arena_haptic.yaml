@@ -3,7 +3,7 @@
 # turns with a sideways push (eq. 3) and releases; pan-scanning (eqs. 4-6) swings the
 # yaw while the UAV keeps flying straight; the operator feels the lag (eqs. 15-18).
 # Onboard estimates only (RGB-D odometry + IMU, Sec. IV).
-duration_s: 30.0
+duration_s: 40.0
 seed: 2
 vehicle:
   initial_position_m: [-4.0, 1.5, 0.0]
@@ -12,7 +12,7 @@ velocity_source:
   kind: odometry
 supervisor:
   takeoff_time_s: 2.0
-  landing_time_s: 24.0
+  landing_time_s: 34.0
 operator:
   kind: haptic
   hand_script:                    # intended handle positions q in D (NED) [m]

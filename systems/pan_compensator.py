@@ -7,13 +7,23 @@ may change in flight. The chain of Fig. 5, run at the IMU rate on the measured y
 
     psi_dot_m = (sin(phi) q + cos(phi) r) / cos(theta)     (omega_m = (p, q, r) in Q, NED)
 
-(``systems.frames.euler_rates_from_omega_Q`` at the attitude estimate), is
+(``systems.frames.euler_rates_from_omega_Q`` at the attitude estimate), minus the
+operator's own yaw-rate command psi_dot_d (eq. 3) when it is given (see below), is
 
     peak-to-peak estimator:  omega_hat from alternating maxima / minima of psi_dot_m
     band-pass:     H(s) = 2 zeta w0 s / (s^2 + 2 zeta w0 s + w0^2),  w0 = omega_hat
     integrator:    x = int H psi_dot_m                    (yaw displacement estimate)
     de-bias:       psi_hat_s = x - L(s) N(s) x            (low-passed bias subtracted)
     image shift:   px = k_px psi_hat_s                    [px], psi > 0: nose right
+
+The operator's command. The paper filters the gyro alone. A turn of the operator, a
+change of psi_dot_d, has components near the pan band that the band-pass passes: in
+the haptic arena run a 0.27 rad/s turn (1 s ramps) left psi_hat_s off by ~14 deg,
+decaying over ~6 s (11.6 deg RMS after the lock). The base station knows psi_dot_d (it
+computes it from the handle), and the yaw loop follows it closely at these rates, so
+subtracting it leaves only the loop's tracking error of the turn: 3.2 deg RMS over the
+same (short, still settling) stretch. It is an input, not a measurement, and carries
+nothing of the pan; unconnected, the chain is the paper's.
 
 Frequency estimator. The measured rate is pre-filtered by a first-order high-pass at
 0.05 rad/s (removes the slowly varying mean, e.g. a drifting bias or the operator's
@@ -426,7 +436,10 @@ class PanCompensator(LeafSystem):
     :class:`PanCompensatorCore`; the outputs are read from the discrete state (no
     direct feedthrough, one period of delay: omega period_s = 0.002 rad at 1 rad/s).
 
-    Ports: ``omega_m`` (3, rad/s, ^Q omega_Q raw gyro, NED), ``phi_theta_hat`` (2, rad);
+    Ports: ``omega_m`` (3, rad/s, ^Q omega_Q raw gyro, NED), ``phi_theta_hat`` (2, rad),
+    ``psi_dot_operator`` (1, rad/s, optional: the operator's yaw-rate command psi_dot_d of
+    eq. 3, subtracted from the measured rate; unconnected: 0, the paper's gyro-only
+    chain);
     ``psi_hat_s`` (1, rad, de-biased pan displacement, > 0 nose right of the centre of
     the oscillation), ``px`` (1, px, k_px psi_hat_s), ``omega_hat`` (1, rad/s),
     ``locked`` (1, 1.0 or 0.0), ``bad_samples`` (1, count of non-finite samples
@@ -438,6 +451,7 @@ class PanCompensator(LeafSystem):
         input_ports:
         - omega_m
         - phi_theta_hat
+        - psi_dot_operator
         output_ports:
         - psi_hat_s
         - px
@@ -454,6 +468,7 @@ class PanCompensator(LeafSystem):
         self._k_px = float(k_px)
         self._omega_m = self.DeclareVectorInputPort("omega_m", 3)
         self._phi_theta_hat = self.DeclareVectorInputPort("phi_theta_hat", 2)
+        self._psi_dot_operator = self.DeclareVectorInputPort("psi_dot_operator", 1)
         index = self.DeclareDiscreteState(self._core.initial_state())
         ticket = {self.discrete_state_ticket(index)}
         self._state = int(index)  # plain int: pydrake takes it faster than the index type
@@ -479,8 +494,10 @@ class PanCompensator(LeafSystem):
     def _update(self, context, discrete_state):
         phi, theta = self._phi_theta_hat.Eval(context).tolist()
         omega = self._omega_m.Eval(context).tolist()
-        if math.isfinite(omega[0] + omega[1] + omega[2] + phi + theta):
-            psi_dot = float(euler_rates_from_omega_Q(omega, phi, theta)[2])
+        operator = (self._psi_dot_operator.Eval(context)[0]
+                    if self._psi_dot_operator.HasValue(context) else 0.0)
+        if math.isfinite(omega[0] + omega[1] + omega[2] + phi + theta + operator):
+            psi_dot = float(euler_rates_from_omega_Q(omega, phi, theta)[2]) - operator
         else:
             psi_dot = math.nan  # replaced by the last finite sample and counted
         state = discrete_state.get_mutable_value(self._state)

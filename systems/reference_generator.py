@@ -120,7 +120,7 @@ FAULT_Q, FAULT_V_O = 1, 2
 
 #: Output ports and sizes, in the order of the stored vector (sampled mode).
 _OUTPUTS = (("v_r", 3), ("psi_dot_r", 1), ("alpha", 1), ("psi_bar_s", 1), ("psi_dot_s", 1),
-            ("psi_bar_s_dot", 1), ("input_fault", 1))
+            ("psi_bar_s_dot", 1), ("input_fault", 1), ("psi_dot_d", 1))
 
 
 @dataclass
@@ -257,6 +257,7 @@ def ReferenceGenerator_(T):
             - psi_dot_s
             - psi_bar_s_dot
             - input_fault
+            - psi_dot_d
 
         ``q``: handle position in D (NED, origin at rest) [m]; ``v_o``: obstacle-avoidance
         velocity ^H v_o [m/s] (optional: unconnected means zero). ``v_r``: ^H v_r of eq. 7
@@ -265,7 +266,8 @@ def ReferenceGenerator_(T):
         [rad/s]; ``psi_bar_s_dot``: d psi_bar_s / dt = A'_omega A sin(omega t + phi_omega),
         the pan-scanning part of the yaw rate the vehicle actually flies, used by eq. 17
         [rad/s]; ``input_fault``: FAULT_Q (1) + FAULT_V_O (2) for non-finite inputs
-        replaced by zero. Direct feedthrough if ``period_s`` is 0, else outputs from the
+        replaced by zero; ``psi_dot_d``: the operator's yaw-rate command of eq. 3 [rad/s]
+        (psi_dot_r without the pan). Direct feedthrough if ``period_s`` is 0, else outputs from the
         discrete state (see the module docstring).
         """
 
@@ -289,7 +291,7 @@ def ReferenceGenerator_(T):
                 tickets = {"v_r": {time, q, v_o, gate}, "psi_dot_r": {time, q, gate},
                            "alpha": {time, gate}, "psi_bar_s": {time, gate},
                            "psi_dot_s": {time, gate}, "psi_bar_s_dot": {time, gate},
-                           "input_fault": {q, v_o}}
+                           "input_fault": {q, v_o}, "psi_dot_d": {q}}
             start = 0
             for name, size in _OUTPUTS:
                 calc = self._output(name, slice(start, start + size))
@@ -319,7 +321,7 @@ def ReferenceGenerator_(T):
 
         def _compute(self, t, q, v_o, fault, gate=1.0):
             """The stored/output vector: v_r, psi_dot_r, alpha, psi_bar_s, psi_dot_s,
-            psi_bar_s_dot, input_fault."""
+            psi_bar_s_dot, input_fault, psi_dot_d."""
             p, fn = self.params, self._math
             lim = p.handle_limit_m
             q_x, q_y, q_z = (clip(qi, -lim, lim) for qi in q)
@@ -330,7 +332,7 @@ def ReferenceGenerator_(T):
             v_r = [v_d[i] + v_o[i] for i in range(3)]                    # (7)
             psi_dot_r = psi_dot_d + psi_dot_s                            # (8)
             return v_r + [psi_dot_r, alpha, psi_bar_s, psi_dot_s, psi_bar_s_dot,
-                          0.0 * t + float(fault)]
+                          0.0 * t + float(fault), psi_dot_d]
 
         def _read_inputs(self, context):
             """(q, v_o, fault bits) with non-finite inputs replaced by zero."""

@@ -53,6 +53,18 @@ def test_pushing_at_the_column_ends_held_back(push_at_the_column):
     assert approach <= 0.03
 
 
+def test_pushing_at_the_column_is_pushed_back(push_at_the_column):
+    """Paper Fig. 8: once the distance reaches d_safe the vehicle is pushed back while
+    the operator still pushes (measured: from 0.494 m at 10.0 s to 0.511 m)."""
+    s = push_at_the_column.signals
+    t, d = s["proximity"].t, s["proximity"].data[:, 0]
+    first = (t >= 8.0) & (t <= 11.5)
+    i = np.flatnonzero(first)[np.argmin(d[first])]
+    after = (t >= t[i]) & (t <= t[i] + 1.5)
+    assert d[after].max() >= d[i] + 0.01
+    assert np.all(s["q_intended"].at(t[after])[:, 0] > 0.04), "the hand keeps pushing"
+
+
 def _coverage(pan_scanning: bool) -> float:
     """Mean azimuth span of the local map while flying forward for ~14 s."""
     overrides = [

@@ -32,17 +32,23 @@ K_PX = 500.0
 LOG_EVERY = 5  # outputs are logged every 5 updates (100 Hz)
 
 
-class GyroPlayback(LeafSystem):
-    """omega_m = (0, 0, rates[k]) at t = k DT (held after the last sample)."""
+class Playback(LeafSystem):
+    """Output rows[k] at t = k DT (held after the last sample)."""
 
-    def __init__(self, rates):
+    def __init__(self, rows):
         super().__init__()
-        self._rates = np.asarray(rates, dtype=float)
-        self.DeclareVectorOutputPort("omega_m", 3, self._calc)
+        self._rows = np.asarray(rows, dtype=float)
+        self.DeclareVectorOutputPort("y", self._rows.shape[1], self._calc)
 
     def _calc(self, context, output):
-        k = min(int(round(context.get_time() / DT)), len(self._rates) - 1)
-        output.SetFromVector([0.0, 0.0, self._rates[k]])
+        k = min(int(round(context.get_time() / DT)), len(self._rows) - 1)
+        output.SetFromVector(self._rows[k])
+
+
+def gyro_playback(rates):
+    """omega_m = (0, 0, rates[k])."""
+    rates = np.asarray(rates, dtype=float)
+    return Playback(np.column_stack([np.zeros_like(rates), np.zeros_like(rates), rates]))
 
 
 class Run:
@@ -52,10 +58,13 @@ class Run:
     sample ``k[i]`` (time ``t[i]`` = k DT); ``truth`` is the true pan displacement there.
     """
 
-    def __init__(self, rates, truth, params=None, k_px=K_PX):
+    def __init__(self, rates, truth, params=None, k_px=K_PX, operator=None):
         builder = DiagramBuilder()
         block = builder.AddSystem(PanCompensator(k_px, params))
-        gyro = builder.AddSystem(GyroPlayback(rates))
+        gyro = builder.AddSystem(gyro_playback(rates))
+        if operator is not None:
+            command = builder.AddSystem(Playback(np.asarray(operator, dtype=float)[:, None]))
+            builder.Connect(command.get_output_port(), block.GetInputPort("psi_dot_operator"))
         attitude = builder.AddSystem(ConstantVectorSource([0.0, 0.0]))
         builder.Connect(gyro.get_output_port(), block.GetInputPort("omega_m"))
         builder.Connect(attitude.get_output_port(), block.GetInputPort("phi_theta_hat"))
@@ -124,7 +133,7 @@ def test_ports_and_no_direct_feedthrough():
               for i in range(block.num_input_ports())}
     outputs = {block.get_output_port(i).get_name(): block.get_output_port(i).size()
                for i in range(block.num_output_ports())}
-    assert inputs == {"omega_m": 3, "phi_theta_hat": 2}
+    assert inputs == {"omega_m": 3, "phi_theta_hat": 2, "psi_dot_operator": 1}
     assert outputs == {"psi_hat_s": 1, "px": 1, "omega_hat": 1, "locked": 1, "bad_samples": 1}
     assert not block.HasAnyDirectFeedthrough()
     context = block.CreateDefaultContext()
@@ -355,6 +364,27 @@ def test_gated_start_and_operator_turn(phase):
                               pan_on=(t_on, math.inf), seed=9)
     run = Run(rates, truth)
     assert run.lock_time(1.0) < t_on + 3.0 * 2.0 * math.pi
+
+
+def test_operator_command_keeps_a_turn_out_of_the_displacement():
+    """The operator's yaw-rate command psi_dot_d (input ``psi_dot_operator``) is taken
+    out of the measured rate: a 0.27 rad/s turn that the yaw loop follows with a 0.14 s
+    lag barely moves psi_hat_s, while the gyro-only chain is thrown off by it."""
+    duration = 40.0
+    t = np.arange(int(round(duration / DT))) * DT
+    command = _operator_turn(t, t_on=20.0, t_off=23.0)
+    flown = np.empty_like(command)  # first-order yaw loop, tau = 0.14 s
+    flown[0], a = 0.0, 1.0 - math.exp(-DT / 0.14)
+    for k in range(1, len(t)):
+        flown[k] = flown[k - 1] + a * (command[k] - flown[k - 1])
+    rates, truth = pan_signal(duration, operator=flown, bias=0.02, seed=11)
+    turn = (t[::LOG_EVERY] >= 20.0) & (t[::LOG_EVERY] < 30.0)
+    errors = {}
+    for name, operator in (("gyro only", None), ("with psi_dot_d", command)):
+        run = Run(rates, truth, operator=operator)
+        errors[name] = np.degrees(np.abs(run.truth - run.psi)[turn[:len(run.t)]].max())
+    # measured: 2.7 deg peak with psi_dot_d (the loop lag of the turn), 11.9 deg gyro only
+    assert errors["with psi_dot_d"] < 3.5 and errors["gyro only"] > 3 * errors["with psi_dot_d"], errors
 
 
 def _arena_case():

@@ -18,7 +18,7 @@ from systems.reference_generator import (
     phase_from_time_shift)
 
 K_V = K_PSI = 13.3
-OUTPUTS = ("v_r", "psi_dot_r", "alpha", "psi_bar_s", "psi_dot_s", "psi_bar_s_dot", "input_fault")
+OUTPUTS = ("v_r", "psi_dot_r", "alpha", "psi_bar_s", "psi_dot_s", "psi_bar_s_dot", "input_fault", "psi_dot_d")
 
 
 def _evaluate(params, q=(0, 0, 0), v_o=None, t=0.0):
@@ -94,6 +94,7 @@ def test_eqs_4_to_8_hand_values_at_one_instant():
     v_d = K_V * np.array([q[0] * math.cos(alpha), q[0] * math.sin(alpha), q[2]])  # (2)
     np.testing.assert_allclose(out["v_r"], v_d + v_o)                              # (7)
     assert out["psi_dot_r"][0] == pytest.approx(-K_PSI * q[1] + psi_dot_s)         # (8)
+    assert out["psi_dot_d"][0] == pytest.approx(-K_PSI * q[1])                     # (3)
     assert out["input_fault"][0] == 0
 
 

@@ -48,3 +48,19 @@ def test_operator_view_video_and_snapshot_are_written(hover_with_pan):
     snapshots = list(out.glob("snapshot_*.png"))
     assert len(snapshots) == 1 and cv2.imread(str(snapshots[0])) is not None
     assert run.signals["view_bad_inputs"].data[-1, 0] == 0
+
+
+def test_no_pan_and_bad_gyro_samples_leave_the_view_unshifted():
+    """Pan-scanning off, and 0.1 s of NaN gyro samples in flight: the compensator never
+    locks, psi_hat_s stays ~0 (the view is simply not shifted), the bad samples are
+    counted and every output is finite."""
+    overrides = [o for o in HOVER_WITH_PAN if not o.startswith(("duration_s", "visual_feedback"))]
+    overrides += ["duration_s=12", "reference.generator.pan_scanning=false",
+                  "faults=[{signal: imu.omega_m, start_s: 8.0, end_s: 8.1, value: .nan}]"]
+    run = simulate(load_scenario(None, overrides))
+    s = run.signals
+    assert s["pan_locked"].data.max() == 0.0
+    assert np.isfinite(s["px"].data).all() and np.abs(s["psi_hat_s"].data).max() < np.radians(2.0)
+    assert s["pan_bad_samples"].data[-1, 0] == pytest.approx(0.1 / run.config.imu.period_s, abs=1)
+    assert s["view_bad_inputs"].data[-1, 0] == 0
+    assert run.metrics["collisions"] == 0

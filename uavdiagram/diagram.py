@@ -90,15 +90,15 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     camera = _add_camera(w, scene_graph, plant, model) if config.camera.enabled else None
     v_hat = w.source("velocity_source.v_hat", _add_velocity_source(w, camera, vehicle, onboard))
     supervisor = w.add("supervisor", FlightSupervisor(config.supervisor))
-    v_command, psi_dot_command = _add_operator(w, vehicle, onboard, v_hat, supervisor)
+    v_command, psi_dot_command, psi_dot_operator = _add_operator(w, vehicle, onboard, v_hat, supervisor)
     if camera is not None and config.obstacles.enabled:
         v_command = add_obstacle_avoidance(w, camera.depth_image, camera.K, vehicle, attitude,
                                            v_hat, v_command)
     if camera is not None and config.visual_feedback.enabled:
         map_cells = (w.systems["obstacle_map"].GetOutputPort("cell_nearest")
                      if "obstacle_map" in w.systems else None)
-        add_visual_feedback(w, camera.color_image, camera.K, vehicle, onboard, map_cells,
-                            video_dir if config.output.operator_video else None)
+        add_visual_feedback(w, camera.color_image, camera.K, vehicle, onboard, psi_dot_operator,
+                            map_cells, video_dir if config.output.operator_video else None)
     builder.Connect(v_command, supervisor.GetInputPort("v_command"))
     builder.Connect(psi_dot_command, supervisor.GetInputPort("psi_dot_command"))
     builder.Connect(v_hat, supervisor.GetInputPort("v_hat"))
@@ -188,14 +188,15 @@ def _add_velocity_source(w: Wiring, camera: _Camera, vehicle: Vehicle, onboard) 
 
 
 def _add_operator(w: Wiring, vehicle: Vehicle, onboard, v_hat: OutputPort, supervisor):
-    """The operator's (^H v, psi_dot) command: the haptic loop (eqs. 1-8, 15-18) with
-    pan-scanning while flying, or the velocity script."""
+    """The operator's (^H v, psi_dot) command — the haptic loop (eqs. 1-8, 15-18) with
+    pan-scanning while flying, or the velocity script — and the operator's own yaw-rate
+    command psi_dot_d (without the pan)."""
     if w.config.operator.kind == "haptic":
         operator = add_haptic_operator(w, vehicle.R_QC, v_hat, onboard.attitude.GetOutputPort("psi_dot_hat"))
         w.builder.Connect(supervisor.GetOutputPort("flying"), operator.reference.GetInputPort("pan_gate"))
-        return operator.v_command, operator.psi_dot_command
+        return operator.v_command, operator.psi_dot_command, operator.psi_dot_d
     script = w.add("operator", VelocityScript(w.config.operator.script))
-    return script.GetOutputPort("v_d"), script.GetOutputPort("psi_dot_d")
+    return script.GetOutputPort("v_d"), script.GetOutputPort("psi_dot_d"), script.GetOutputPort("psi_dot_d")
 
 
 def _add_odometry(w: Wiring, camera: _Camera, vehicle: Vehicle, attitude, a_m: OutputPort) -> OutputPort:

@@ -32,6 +32,8 @@ class HapticOperator:
 
     v_command: OutputPort
     psi_dot_command: OutputPort
+    psi_dot_d: OutputPort
+    """The operator's own yaw-rate command (eq. 3), without the pan."""
     reference: ReferenceGenerator
     device: HapticDevice
 
@@ -80,4 +82,5 @@ def add_haptic_operator(w: Wiring, R_QC: np.ndarray, v_hat: OutputPort,
     w.log("alpha", reference.GetOutputPort("alpha"), ["alpha"], "rad")
     w.log("psi_bar_s", reference.GetOutputPort("psi_bar_s"), ["psi_bar_s"], "rad")
     return HapticOperator(reference.GetOutputPort("v_r"), reference.GetOutputPort("psi_dot_r"),
+                          reference.GetOutputPort("psi_dot_d"),
                           reference, device)

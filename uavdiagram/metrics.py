@@ -70,7 +70,7 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
     ``pan_convergence_s``: from the start of the pan (entering FLYING) to the first
     locked sample within ``PAN_LOCK_TOLERANCE`` of omega; the other two over the flying
     samples from one pan period after it (the band-pass settles in 1 / (zeta omega) and
-    psi_hat_s fades in after the lock)."""
+    psi_hat_s fades in after the lock); NaN when the flight ends before that."""
     generator = config.reference.generator
     if not (config.operator.kind == "haptic" and generator.pan_scanning and "psi_hat_s" in signals
             and flying.any()):
@@ -91,7 +91,8 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
     residual = (displacement - signals["psi_hat_s"].at(t)[:, 0])[after & whole_window]
     return {
         "pan_convergence_s": float(t_converged - t_start),
-        "pan_frequency_error_rel": float(np.mean(np.abs(omega_hat[after] / omega - 1.0))),
+        "pan_frequency_error_rel": float(np.mean(np.abs(omega_hat[after] / omega - 1.0)))
+        if after.any() else float("nan"),
         "operator_view_residual_yaw_deg": float(np.degrees(np.sqrt(np.mean(residual ** 2))))
         if residual.size else float("nan"),
     }

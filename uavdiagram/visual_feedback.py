@@ -1,7 +1,7 @@
 """The operator's visual feedback (paper Sec. VI-B, Fig. 5): the pan compensator on the
 measured yaw rate and the compensated operator view, optionally written to a video.
 
-    omega_m, phi_theta_hat --> PanCompensator --px--> OperatorView --view--> VideoWriter
+    omega_m, phi_theta_hat, psi_dot_d --> PanCompensator --px--> OperatorView --view--> VideoWriter
     color_image, phi_theta_hat, map cell_nearest ---------^
 
 The compensator runs at the IMU rate; the view just after each camera frame (one IMU
@@ -23,8 +23,10 @@ VIDEO_NAME = "operator_view.mp4"
 
 
 def add_visual_feedback(w: Wiring, color_image: OutputPort, K, vehicle, onboard,
-                        map_cells: OutputPort | None, video_dir: Path | None) -> None:
-    """Wires the pan compensator and the operator view; with ``video_dir``, the video
+                        psi_dot_operator: OutputPort, map_cells: OutputPort | None,
+                        video_dir: Path | None) -> None:
+    """Wires the pan compensator (fed the operator's yaw-rate command psi_dot_d too,
+    ``systems/pan_compensator.py``) and the operator view; with ``video_dir``, the video
     writer (``operator_view.mp4`` and the configured snapshots)."""
     config, builder = w.config, w.builder
     settings, rgbd, tick = config.visual_feedback, config.camera.rgbd, config.imu.period_s
@@ -33,6 +35,7 @@ def add_visual_feedback(w: Wiring, color_image: OutputPort, K, vehicle, onboard,
     compensator = w.add("pan_compensator", PanCompensator(k_px, settings.compensator))
     builder.Connect(onboard.omega_m, compensator.GetInputPort("omega_m"))
     builder.Connect(onboard.attitude.GetOutputPort("phi_theta"), compensator.GetInputPort("phi_theta_hat"))
+    builder.Connect(psi_dot_operator, compensator.GetInputPort("psi_dot_operator"))
 
     n_particles = 0 if map_cells is None else map_cells.size() // 5
     period = 1.0 / rgbd.fps
