@@ -7,7 +7,8 @@ pushed up-and-back, the vehicle climbed ~0.4 m and crept into the column (5 coll
 the map's longer memory of the camera's blind zone (``blind_max_age_s`` of
 ``systems/obstacle_map.py``; with the 4 s limit the column was forgotten at ~13 s and
 a 20 s push reached 0.34 m) it stops near d_safe = 0.45 m without collision and is
-held there against the push (measured: min 0.427 m, 0.427 m at the end)."""
+held there against the push (measured: min 0.462 m; pushed back from 0.494 m to
+0.511 m after the first closest approach)."""
 
 import numpy as np
 import pytest
@@ -65,6 +66,17 @@ def test_pushing_at_the_column_is_pushed_back(push_at_the_column):
     assert np.all(s["q_intended"].at(t[after])[:, 0] > 0.04), "the hand keeps pushing"
 
 
+def test_the_haptic_cue_rises_when_the_obstacle_pushes_back(push_at_the_column):
+    """Eqs. 15-18: the cue follows the velocity error, so the operator feels the column:
+    the force against the push (-tau_x, D is NED: x forward) while held at the column is
+    several times that of the free cruise before it."""
+    tau = push_at_the_column.signals["tau_applied"]
+    cruise = (tau.t >= 6.5) & (tau.t < 8.0)
+    held = (tau.t >= 9.5) & (tau.t < 12.0)
+    against_cruise, against_held = -tau.data[cruise, 0].mean(), -tau.data[held, 0].mean()
+    assert against_held > 3.0 and against_held > 2.0 * against_cruise, (against_cruise, against_held)
+
+
 def _coverage(pan_scanning: bool) -> float:
     """Mean azimuth span of the local map while flying forward for ~14 s."""
     overrides = [
@@ -79,7 +91,7 @@ def _coverage(pan_scanning: bool) -> float:
 
 def test_pan_scanning_widens_the_map():
     """Sec. III/V: the pan-scanning sweeps the camera, so the map covers a much wider
-    azimuth around the UAV (measured over 20 s: 118.6 deg with, 81.5 deg without)."""
+    azimuth around the UAV (measured: 121.3 deg with, 70.5 deg without)."""
     with_pan, without_pan = _coverage(True), _coverage(False)
     assert with_pan > 1.25 * without_pan, (with_pan, without_pan)
 
