@@ -168,6 +168,17 @@ def cell_of(P: np.ndarray, n_azimuth: int, n_zenith: int) -> np.ndarray:
     return i_zen * n_azimuth + i_az
 
 
+def rank_in_cell(P: np.ndarray, n_azimuth: int, n_zenith: int):
+    """(cell, rank) of points P (N, 3) in H: rank 0 for the nearest to O_H of its cell,
+    1 for the next, and so on."""
+    cells = cell_of(P, n_azimuth, n_zenith)
+    order = np.lexsort((np.linalg.norm(P, axis=1), cells))
+    starts = np.r_[0, np.flatnonzero(np.diff(cells[order])) + 1]
+    rank = np.empty(len(cells), dtype=int)
+    rank[order] = np.arange(len(cells)) - np.repeat(starts, np.diff(np.r_[starts, len(cells)]))
+    return cells, rank
+
+
 def eq14_step(P: np.ndarray, v_next, v_prev, psi_dot_next, psi_dot_prev, dT,
               n_v=0.0, n_psi=0.0, fraction=1.0, frame_consistent: bool = True) -> np.ndarray:
     """Eq. 14 (with the trapezoid sums): P (N, 3) in H_k -> coordinates in H_{k+1}.
@@ -337,11 +348,7 @@ class ObstacleMap(LeafSystem):
         if len(free) >= count:
             return free[:count]
         used = np.flatnonzero(valid)
-        cells = cell_of(pool[used, _X], self.params.n_azimuth, self.params.n_zenith)
-        order = np.lexsort((np.linalg.norm(pool[used, _X], axis=1), cells))
-        starts = np.r_[0, np.flatnonzero(np.diff(cells[order])) + 1]
-        rank = np.empty(len(used), dtype=int)
-        rank[order] = np.arange(len(used)) - np.repeat(starts, np.diff(np.r_[starts, len(used)]))
+        _, rank = rank_in_cell(pool[used, _X], self.params.n_azimuth, self.params.n_zenith)
         redundant = rank >= self.params.particles_per_point
         victims = used[np.lexsort((pool[used, _BIRTH], ~redundant))][:count - len(free)]
         return np.concatenate([free, victims])
@@ -424,10 +431,9 @@ class ObstacleMap(LeafSystem):
         rows = np.full((self.n_cells, len(PARTICLE_FIELDS)), np.nan)
         rows[:, _VALID] = 0.0
         if len(live):
-            cells = cell_of(live[:, _X], self.params.n_azimuth, self.params.n_zenith)
-            order = np.lexsort((np.linalg.norm(live[:, _X], axis=1), cells))
-            first = order[np.r_[True, cells[order][1:] != cells[order][:-1]]]
-            rows[cells[first]] = live[first]
+            cells, rank = rank_in_cell(live[:, _X], self.params.n_azimuth, self.params.n_zenith)
+            nearest = rank == 0
+            rows[cells[nearest]] = live[nearest]
         return rows
 
     def _calc_cell_nearest(self, context, output):
