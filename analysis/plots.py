@@ -10,6 +10,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from systems.flight_supervisor import FlightMode  # noqa: E402
+from uavdiagram.metrics import estimated_distance, true_distance  # noqa: E402
 
 ESTIMATED, TRUE, COMMANDED = "tab:blue", "tab:red", "tab:green"
 _MODE_SHADE = {FlightMode.TAKEOFF: "#fff2cc", FlightMode.LANDING: "#e1d5e7"}
@@ -43,17 +44,55 @@ def _finish(fig, axes, path: Path, title: str) -> None:
 
 
 def plot_velocity(signals, path: Path) -> None:
-    """^H v: commanded (v_r), true and estimated, per axis (paper Fig. 6)."""
+    """^H v per axis (paper Fig. 6, which shows x and z): commanded by the operator
+    (v_d), the tracker's reference v_r (v_d + v_o, eq. 7, or the take-off/landing
+    profile), true and estimated."""
     fig, axes = plt.subplots(3, 1, figsize=(9, 7), sharex=True)
     for i, (ax, axis) in enumerate(zip(axes, "xyz")):
         _shade_modes(ax, signals)
-        ax.plot(signals["v_r"].t, signals["v_r"].data[:, i], color=COMMANDED, label="commanded $v_r$")
+        ax.plot(signals["v_d"].t, signals["v_d"].data[:, i], color=COMMANDED,
+                label="commanded by the operator $v_d$")
+        ax.plot(signals["v_r"].t, signals["v_r"].data[:, i], color="0.45", ls="--", lw=0.7,
+                label="reference $v_r = v_d + v_o$ (eq. 7)")
         ax.plot(signals["v_hat"].t, signals["v_hat"].data[:, i], color=ESTIMATED, lw=0.6,
                 label=r"estimated $\hat v$")
         ax.plot(signals["true_v_H"].t, signals["true_v_H"].data[:, i], color=TRUE, lw=1.0,
                 label="true (ground truth)")
         ax.set_ylabel(f"$^H v_{axis}$ [m/s]")
-    _finish(fig, axes, path, "Velocity in the horizontal frame H (NED: z down)")
+    _finish(fig, axes, path, "Velocity in the horizontal frame H (paper Fig. 6; NED: z down)")
+
+
+def plot_yaw_rate(signals, path: Path) -> None:
+    """Yaw rate measured by the gyroscope vs commanded (paper Fig. 7): psi_dot_r = the
+    operator's psi_dot_d plus the pan-scanning carrier psi_dot_s (eq. 8)."""
+    fig, axes = plt.subplots(1, 1, figsize=(9, 3.8))
+    _shade_modes(axes, signals)
+    gyro, command, operator = signals["omega_m"], signals["psi_dot_r"], signals["psi_dot_d"]
+    axes.plot(gyro.t, gyro.data[:, 2], color=ESTIMATED, lw=0.6, label=r"gyroscope $\omega_{m,z}$")
+    axes.plot(command.t, command.data[:, 0], color=COMMANDED,
+              label=r"commanded $\dot\psi_r = \dot\psi_d + \dot\psi_s$ (eq. 8)")
+    axes.plot(operator.t, operator.data[:, 0], color="darkgreen", ls="--", lw=1.0,
+              label=r"operator's part $\dot\psi_d$ (eq. 3)")
+    axes.set_ylabel("yaw rate [rad/s] (> 0: right)")
+    _finish(fig, [axes], path, "Yaw rate: measured vs commanded (paper Fig. 7)")
+
+
+def plot_haptic_force(signals, path: Path) -> None:
+    """The force the operator feels over time (eqs. 15-18): its norm and D components,
+    and the hand's own force on the handle."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 5.5), sharex=True)
+    tau, f_h = signals["tau_applied"], signals["f_h"]
+    for ax in axes:
+        _shade_modes(ax, signals)
+    axes[0].plot(tau.t, np.linalg.norm(tau.data, axis=1), color="k", lw=1.0, label=r"$|\tau|$")
+    for i, (axis, colour) in enumerate(zip("xyz", ("tab:blue", "tab:orange", "tab:purple"))):
+        axes[0].plot(tau.t, tau.data[:, i], color=colour, lw=0.7, label=rf"$\tau_{axis}$")
+        axes[1].plot(f_h.t, f_h.data[:, i], color=colour, lw=0.7, label=rf"$f_{{h,{axis}}}$")
+    axes[0].set_ylabel(r"device force $\tau$ (D) [N]")
+    axes[1].set_ylabel(r"hand force $f_h$ (D) [N]")
+    lines = [line for line in axes[1].get_lines()]
+    axes[1].legend(lines, [line.get_label() for line in lines], loc="upper right", fontsize=8, ncol=3)
+    _finish(fig, axes, path, "Haptic feedback felt by the operator (eqs. 15-18; x forward, z down)")
 
 
 def plot_attitude(signals, path: Path) -> None:
@@ -110,19 +149,15 @@ def plot_haptic(signals, path: Path) -> None:
 def plot_distances(signals, path: Path, d_safe: float = 0.45) -> None:
     """True vs estimated distance to the surroundings with d_safe (the paper's Fig. 8):
     true from SceneGraph (obstacles, walls, ceiling; the floor once flying), estimated
-    from the local obstacle map."""
-    from systems.proximity_monitor import D_FLOOR, D_OBSTACLE
-
+    onboard (the local obstacle map and the floor below)."""
     fig, axes = plt.subplots(1, 1, figsize=(9, 3.8))
     _shade_modes(axes, signals)
     prox = signals["proximity"]
-    flying = signals["mode"].at(prox.t)[:, 0] == FlightMode.FLYING
-    d_true = np.where(flying, np.minimum(prox.data[:, D_OBSTACLE], prox.data[:, D_FLOOR]),
-                      prox.data[:, D_OBSTACLE])
-    estimated = signals["map_closest"]
-    d_est = np.where(np.isfinite(estimated.data[:, 3]), estimated.data[:, 3], np.nan)
-    axes.plot(estimated.t, d_est, color=ESTIMATED, lw=0.8, label="estimated (obstacle map)")
-    axes.plot(prox.t, d_true, color=TRUE, label="true")
+    d_true = true_distance(signals)
+    d_est = estimated_distance(signals, prox.t)
+    d_est = np.where(np.isfinite(d_est), d_est, np.nan)
+    axes.plot(prox.t, d_est, color=ESTIMATED, lw=0.8, label="estimated (obstacle map + floor below)")
+    axes.plot(prox.t, d_true, color=TRUE, label="true (ground truth; the floor counted once flying)")
     axes.axhline(d_safe, color="k", ls="--", lw=0.8, label=f"$d_{{safe}}$ = {d_safe} m")
     axes.set_ylabel("distance to the surroundings [m]")
     axes.set_ylim(0, min(4.0, np.nanmax(d_true[np.isfinite(d_true)], initial=1.0) * 1.1))
@@ -136,8 +171,9 @@ def write_run_plots(signals, out_dir: Path) -> list[Path]:
     plots = [("velocity_H.png", plot_velocity), ("attitude.png", plot_attitude),
              ("rotor_commands.png", plot_rotors)]
     if "q" in signals:
-        plots.append(("haptic.png", plot_haptic))
-    if "map_closest" in signals:
+        plots += [("haptic.png", plot_haptic), ("haptic_force.png", plot_haptic_force),
+                  ("yaw_rate.png", plot_yaw_rate)]
+    if "estimated_distance" in signals:
         plots.append(("distances.png", plot_distances))
     for name, plot in plots:
         plot(signals, out_dir / name)

@@ -12,28 +12,39 @@ from uavdiagram.world import SCENARIOS_DIR
 
 METRIC_KEYS = {"sim_time_s", "wall_time_s", "realtime_factor", "velocity_tracking_rmse_mps",
                "velocity_estimate_rmse_mps", "attitude_estimate_rmse_deg", "collisions",
-               "min_true_obstacle_distance_m", "nan_events"}
+               "min_true_obstacle_distance_m", "nan_events", "odometry_failures",
+               "min_estimated_obstacle_distance_m", "distance_underestimate_fraction",
+               "map_azimuth_coverage_deg", "pan_convergence_s", "haptic_force_max_N",
+               "haptic_force_max_time_s", "flying_time_s", "final_mode", "max_rotor_command_N"}
+OUTPUTS = ("velocity_H.png", "yaw_rate.png", "distances.png", "haptic.png", "haptic_force.png",
+           "attitude.png", "rotor_commands.png", "snapshots.png", "snapshot_7s.png",
+           "operator_view.mp4", "recording.html", "log.npz")
 
 
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
+    """The paper's arena run (scenarios/arena.yaml) shortened to 9 s: take-off at 0.5 s,
+    the hand pushes the handle forward from 5 s, pan-scanning from the take-off."""
     out = tmp_path_factory.mktemp("run")
-    code = main(["run", str(SCENARIOS_DIR / "arena.yaml"), "--out", str(out), "--duration", "5",
-                 "--quiet", "--set", "supervisor.takeoff_time_s=0.5"])
+    code = main(["run", str(SCENARIOS_DIR / "arena.yaml"), "--out", str(out), "--duration", "9",
+                 "--quiet", "--set", "supervisor.takeoff_time_s=0.5",
+                 "--set", "visual_feedback.snapshot_times_s=[7]"])
     assert code == 0
     return out
 
 
-def test_run_writes_log_metrics_plots_and_recording(short_run):
+def test_the_shortened_paper_run_writes_every_output_with_sane_metrics(short_run):
     metrics = json.loads((short_run / "metrics.json").read_text())
-    assert METRIC_KEYS <= metrics.keys()
-    assert metrics["sim_time_s"] == pytest.approx(5.0)
+    assert METRIC_KEYS <= metrics.keys(), METRIC_KEYS - metrics.keys()
+    assert metrics["sim_time_s"] == pytest.approx(9.0)
     assert metrics["nan_events"] == 0 and metrics["collisions"] == 0
-    for key in ("min_estimated_obstacle_distance_m", "distance_underestimate_fraction",
-                "map_azimuth_coverage_deg", "odometry_failures"):
-        assert key in metrics, key
-    for name in ("velocity_H.png", "attitude.png", "rotor_commands.png", "distances.png"):
-        assert (short_run / name).stat().st_size > 10_000
+    assert metrics["final_mode"] == "FLYING" and metrics["flying_time_s"] > 5.0
+    assert metrics["velocity_estimate_rmse_mps"] < 0.05
+    assert metrics["min_true_obstacle_distance_m"] > 0.35
+    assert metrics["distance_underestimate_fraction"] > 0.9
+    assert 0.0 < metrics["haptic_force_max_N"] < 12.0  # the omega.6's force limit
+    for name in OUTPUTS:
+        assert (short_run / name).stat().st_size > 10_000, name
     assert (short_run / "recording.html").stat().st_size > 100_000
 
 

@@ -15,7 +15,7 @@ SHORT = ("duration_s=9", "output.recording=false", "supervisor.takeoff_time_s=1.
 
 
 def _fly(*overrides):
-    return simulate(load_scenario(SCENARIOS_DIR / "arena.yaml", SHORT + overrides))
+    return simulate(load_scenario(SCENARIOS_DIR / "arena_scripted.yaml", SHORT + overrides))
 
 
 def _window(signal, t0, t1):

@@ -25,6 +25,7 @@ from systems.attitude_filter import AttitudeFilterParams
 from systems.depth_noise import DepthNoiseParams
 from systems.flight_supervisor import SupervisorParams
 from systems.ideal_velocity_source import IdealVelocityParams
+from systems.floor_below import FloorBelowParams
 from systems.haptic_device import HapticDeviceParams
 from systems.haptic_feedback import HapticFeedbackParams
 from systems.imu_model import ImuParams
@@ -127,6 +128,10 @@ class ObstaclesConfig:
     """Build the sectors, the local map and the avoidance (needs the camera)."""
     sectors: ObstacleSectorsParams = field(default_factory=ObstacleSectorsParams)
     map: ObstacleMapParams = field(default_factory=ObstacleMapParams)
+    floor_below: bool = True
+    """Add the floor straight below the vehicle, from the deepest sector points, as one
+    more obstacle point (``systems/floor_below.py``): the camera never sees it."""
+    floor: FloorBelowParams = field(default_factory=FloorBelowParams)
     avoidance: ObstacleAvoidanceParams = field(
         default_factory=lambda: ObstacleAvoidanceParams(period_s=0.01, vertical_band_m=0.3))
     """Repulsive potentials; updated at the map's 100 Hz, with a 0.3 m vertical band

@@ -91,6 +91,7 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     v_hat = w.source("velocity_source.v_hat", _add_velocity_source(w, camera, vehicle, onboard))
     supervisor = w.add("supervisor", FlightSupervisor(config.supervisor))
     v_command, psi_dot_command, psi_dot_operator = _add_operator(w, vehicle, onboard, v_hat, supervisor)
+    w.log("v_d", v_command, _xyz("v_d"), "m/s (H)")
     if camera is not None and config.obstacles.enabled:
         v_command = add_obstacle_avoidance(w, camera.depth_image, camera.K, vehicle, attitude,
                                            v_hat, v_command)
@@ -114,8 +115,8 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     builder.Connect(scene_graph.get_query_output_port(), monitor.get_input_port())
 
     w.log("body_state", body_state, [n.split("_", 1)[-1] for n in plant.GetStateNames(model)], "SI")
-    w.log("v_d", v_command, _xyz("v_d"), "m/s (H)")
-    w.log("psi_dot_d", psi_dot_command, ["psi_dot_d"], "rad/s")
+    w.log("psi_dot_command", psi_dot_command, ["psi_dot_command"], "rad/s")
+    w.log("psi_dot_d", psi_dot_operator, ["psi_dot_d"], "rad/s")
     w.log("v_r", supervisor.GetOutputPort("v_r"), _xyz("v_r"), "m/s (H)")
     w.log("psi_dot_r", supervisor.GetOutputPort("psi_dot_r"), ["psi_dot_r"], "rad/s")
     w.log("mode", supervisor.GetOutputPort("mode"), ["mode"], "FlightMode")

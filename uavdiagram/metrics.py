@@ -33,12 +33,28 @@ def flying_mask(signals: dict[str, Signal], t: np.ndarray, settle_s: float = 1.0
     return flying & (t >= t_enter + settle_s)
 
 
+def true_distance(signals: dict[str, Signal]) -> np.ndarray:
+    """Ground-truth distance from O_Q to the surroundings at the proximity samples (paper
+    Fig. 8): obstacles, walls and ceiling, and the floor once flying (evaluation only)."""
+    prox = signals["proximity"]
+    airborne = signals["mode"].at(prox.t)[:, 0] == FlightMode.FLYING
+    d_true = prox.data[:, D_OBSTACLE].copy()
+    d_true[airborne] = np.minimum(d_true[airborne], prox.data[airborne, D_FLOOR])
+    return d_true
+
+
+def estimated_distance(signals: dict[str, Signal], t: np.ndarray) -> np.ndarray:
+    """Onboard estimate of the same distance at times t: the nearest point the obstacle
+    avoidance acts on (the map's cells and the floor below; inf when there is none)."""
+    return signals["estimated_distance"].at(t)[:, 0]
+
+
 def _obstacle_metrics(signals: dict[str, Signal], t: np.ndarray, d_true: np.ndarray,
                       flying: np.ndarray) -> dict:
-    """Estimated (local map, Sec. V) vs true distance while flying (paper Fig. 8)."""
-    if "map_closest" not in signals or not flying.any():
+    """Estimated vs true distance while flying (paper Fig. 8)."""
+    if "estimated_distance" not in signals or not flying.any():
         return {}
-    d_est = signals["map_closest"].at(t)[:, 3]
+    d_est = estimated_distance(signals, t)
     coverage = signals["map_coverage"].at(t)[:, 0]
     est, true = d_est[flying], d_true[flying]
     return {
@@ -50,6 +66,9 @@ def _obstacle_metrics(signals: dict[str, Signal], t: np.ndarray, d_true: np.ndar
 
 #: the pan frequency estimate has converged once within this relative error
 PAN_LOCK_TOLERANCE = 0.02
+#: an operator yaw-rate command above this [rad/s] is a turn (the hand model holds
+#: q_y = 0 to within ~0.5 mm, i.e. 0.007 rad/s)
+OPERATOR_TURN_RADPS = 0.05
 
 
 def _centred_mean(x: np.ndarray, n: int) -> np.ndarray:
@@ -70,7 +89,10 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
     ``pan_convergence_s``: from the start of the pan (entering FLYING) to the first
     locked sample within ``PAN_LOCK_TOLERANCE`` of omega; the other two over the flying
     samples from one pan period after it (the band-pass settles in 1 / (zeta omega) and
-    psi_hat_s fades in after the lock); NaN when the flight ends before that."""
+    psi_hat_s fades in after the lock); NaN when the flight ends before that. The
+    residual leaves out the samples whose centred period contains an operator turn
+    (psi_dot_d != 0): there the centred mean is not the centre of the oscillation (a
+    ramp's corner moves it by up to psi_dot_d T / 8, 18 deg at 0.4 rad/s)."""
     generator = config.reference.generator
     if not (config.operator.kind == "haptic" and generator.pan_scanning and "psi_hat_s" in signals
             and flying.any()):
@@ -88,7 +110,9 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
     window = int(round(2 * np.pi / omega / np.mean(np.diff(t))))
     displacement = psi - _centred_mean(psi, window)
     whole_window = _centred_mean(flying.astype(float), window) > 1.0 - 1e-9
-    residual = (displacement - signals["psi_hat_s"].at(t)[:, 0])[after & whole_window]
+    turning = np.abs(signals["psi_dot_d"].at(t)[:, 0]) > OPERATOR_TURN_RADPS
+    no_turn = _centred_mean(turning.astype(float), window) == 0.0
+    residual = (displacement - signals["psi_hat_s"].at(t)[:, 0])[after & whole_window & no_turn]
     return {
         "pan_convergence_s": float(t_converged - t_start),
         "pan_frequency_error_rel": float(np.mean(np.abs(omega_hat[after] / omega - 1.0)))
@@ -96,6 +120,21 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
         "operator_view_residual_yaw_deg": float(np.degrees(np.sqrt(np.mean(residual ** 2))))
         if residual.size else float("nan"),
     }
+
+
+def _haptic_metrics(signals: dict[str, Signal]) -> dict:
+    """The largest force the device renders to the operator while flying (Sec. VI-A:
+    "the operator feels high opposing forces" at the obstacle) and when it happens;
+    from 1 s after take-off (``flying_mask``), past the pan's start."""
+    if "tau_applied" not in signals:
+        return {}
+    tau = signals["tau_applied"]
+    flying = flying_mask(signals, tau.t)
+    if not flying.any():
+        return {}
+    norm = np.where(flying, np.linalg.norm(tau.data, axis=1), 0.0)
+    i = int(np.argmax(norm))
+    return {"haptic_force_max_N": float(norm[i]), "haptic_force_max_time_s": float(tau.t[i])}
 
 
 def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> dict:
@@ -115,8 +154,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
     airborne = mode_p == FlightMode.FLYING
     obstacle_contact = prox.data[:, OBSTACLE_CONTACTS] > 0
     floor_contact_in_flight = (prox.data[:, FLOOR_CONTACTS] > 0) & airborne
-    d_true = prox.data[:, D_OBSTACLE].copy()
-    d_true[airborne] = np.minimum(d_true[airborne], prox.data[airborne, D_FLOOR])
+    d_true = true_distance(signals)
 
     obstacle = _obstacle_metrics(signals, prox.t, d_true, airborne)
     nan_events = (signals["tracker_nan_events"].data[-1, 0] + signals["attitude_nan_events"].data[-1, 0]
@@ -135,6 +173,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
         if "odometry_failures" in signals else 0,
         **obstacle,
         **_pan_metrics(signals, config, t, flying),
+        **_haptic_metrics(signals),
         "flying_time_s": float(np.count_nonzero(flying_mask(signals, t, 0.0)) * np.mean(np.diff(t)))
         if t.size > 1 else 0.0,
         "final_mode": FlightMode(int(signals["mode"].data[-1, 0])).name,

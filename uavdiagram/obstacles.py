@@ -2,17 +2,22 @@
 particle map (eq. 14) -> repulsive avoidance velocity ^H v_o, added to the operator's
 desired velocity (eq. 7).
 
-    depth_image --> ObstacleSectors --points--> ObstacleMap --obstacle_points--> ObstacleAvoidance --> v_o
-    phi_theta_hat -----^                v_hat, psi_dot_hat --^               v_d --^
+    depth_image --> ObstacleSectors --points--> ObstacleMap --obstacle_points--+--> ObstacleAvoidance --> v_o
+    phi_theta_hat -----^       |         v_hat, psi_dot_hat --^                 |        v_d --^
+                               +--points--> FloorBelow --floor_point------------+
+
+The floor below (``systems/floor_below.py``, on by ``obstacles.floor_below``) is one
+more obstacle point after the map's per-cell points.
 
 The sum v_r = v_d + v_o of eq. 7 is a Drake ``Adder`` here, so that the avoidance sees
 the operator's v_d itself (it limits the approach speed along each obstacle direction).
 """
 
 from pydrake.systems.framework import OutputPort
-from pydrake.systems.primitives import Adder
+from pydrake.systems.primitives import Adder, Multiplexer
 
 from systems.camera_view import CameraView
+from systems.floor_below import FloorBelow
 from systems.obstacle_avoidance import ObstacleAvoidance
 from systems.obstacle_map import PARTICLE_FIELDS, ObstacleMap
 from systems.obstacle_sectors import ObstacleSectors
@@ -30,20 +35,31 @@ def add_obstacle_avoidance(w: Wiring, depth_image: OutputPort, K, vehicle, attit
     n_points = settings.sectors.n_sectors * settings.sectors.m_sectors
     view = CameraView(K, rgbd.width, rgbd.height, vehicle.R_QC, vehicle.p_QC)
     local_map = w.add("obstacle_map", ObstacleMap(settings.map, n_points, period, 2 * tick, view))
-    avoidance = w.add("obstacle_avoidance", ObstacleAvoidance(local_map.n_cells, settings.avoidance))
+    rows = local_map.n_cells + (1 if settings.floor_below else 0)
+    avoidance = w.add("obstacle_avoidance", ObstacleAvoidance(rows, settings.avoidance))
     builder.Connect(depth_image, sectors.GetInputPort("depth_image"))
     builder.Connect(attitude.GetOutputPort("phi_theta"), sectors.GetInputPort("phi_theta_hat"))
     builder.Connect(sectors.GetOutputPort("points"), local_map.GetInputPort("points"))
     builder.Connect(sectors.GetOutputPort("frame_attitude"), local_map.GetInputPort("frame_attitude"))
     builder.Connect(v_hat, local_map.GetInputPort("v_hat"))
     builder.Connect(attitude.GetOutputPort("psi_dot_hat"), local_map.GetInputPort("psi_dot_hat"))
-    builder.Connect(local_map.GetOutputPort("obstacle_points"), avoidance.GetInputPort("obstacle_points"))
+    obstacle_points = local_map.GetOutputPort("obstacle_points")
+    if settings.floor_below:
+        floor = w.add("floor_below", FloorBelow(settings.floor, n_points))
+        builder.Connect(sectors.GetOutputPort("points"), floor.GetInputPort("points"))
+        both = w.add("map_and_floor_points", Multiplexer([obstacle_points.size(), 4]))
+        builder.Connect(obstacle_points, both.get_input_port(0))
+        builder.Connect(floor.GetOutputPort("floor_point"), both.get_input_port(1))
+        obstacle_points = both.get_output_port()
+    builder.Connect(obstacle_points, avoidance.GetInputPort("obstacle_points"))
     builder.Connect(v_d, avoidance.GetInputPort("v_d"))
     v_r = w.add("v_d_plus_v_o", Adder(2, 3))
     builder.Connect(v_d, v_r.get_input_port(0))
     builder.Connect(avoidance.GetOutputPort("v_o"), v_r.get_input_port(1))
     w.log("v_o", avoidance.GetOutputPort("v_o"), ["v_o_x", "v_o_y", "v_o_z"], "m/s (H)")
     w.log("map_closest", local_map.GetOutputPort("closest"), ["x", "y", "z", "distance"], "m (H)",
+          period=config.output.proximity_period_s)
+    w.log("estimated_distance", avoidance.GetOutputPort("closest_distance"), ["distance"], "m",
           period=config.output.proximity_period_s)
     w.log("map_coverage", local_map.GetOutputPort("azimuth_coverage_deg"), ["coverage"], "deg",
           period=config.output.proximity_period_s)

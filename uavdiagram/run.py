@@ -85,6 +85,7 @@ def load_log(path: Path) -> dict[str, Signal]:
 def run_scenario(config: ScenarioConfig, out_dir: Path, progress: bool = True) -> RunResult:
     """Simulates ``config`` and writes its outputs into ``out_dir``."""
     from analysis.plots import write_run_plots
+    from analysis.snapshot_sheet import write_snapshot_sheet
 
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -93,6 +94,7 @@ def run_scenario(config: ScenarioConfig, out_dir: Path, progress: bool = True) -
     (out_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
     if config.output.plots:
         write_run_plots(result.signals, out_dir)
+        write_snapshot_sheet(result.signals, config, out_dir)
     if result.sim.meshcat is not None:
         write_recording(result.sim.meshcat, result.signals, result.sim.vehicle, config.camera,
                         out_dir / "recording.html")

@@ -3,10 +3,12 @@
 from dataclasses import dataclass
 from pathlib import Path
 
-from pydrake.geometry import GeometryId
+from pydrake.geometry import Box, GeometryId
+from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex
+from pydrake.systems.framework import DiagramBuilder
 
 from uavdiagram.textures import ensure_textures
 
@@ -60,3 +62,31 @@ def add_world(plant: MultibodyPlant, parser: Parser, config: WorldConfig) -> Wor
     if FLOOR_GEOMETRY not in ids:
         raise ValueError(f"{config.model}: no collision geometry named '{FLOOR_GEOMETRY}'")
     return WorldInfo(model_instance=model, geometry_ids=ids, floor_id=ids[FLOOR_GEOMETRY])
+
+
+@dataclass(frozen=True)
+class WorldBox:
+    """One box-shaped proximity geometry of the world, for drawing (e.g. a top view)."""
+
+    name: str  # collision name in the world SDF
+    X_WG: RigidTransform  # pose of the box centre in W
+    size: tuple[float, float, float]  # edge lengths along the box's x, y, z [m]
+
+
+def world_boxes(config: WorldConfig) -> list[WorldBox]:
+    """Every box of the world SDF with its pose in W (the world alone in a plant)."""
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
+    info = add_world(plant, Parser(plant), config)
+    plant.Finalize()
+    diagram = builder.Build()
+    context = diagram.CreateDefaultContext()
+    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+    inspector = query.inspector()
+    boxes = []
+    for name, geometry_id in info.geometry_ids.items():
+        shape = inspector.GetShape(geometry_id)
+        if isinstance(shape, Box):
+            boxes.append(WorldBox(name, query.GetPoseInWorld(geometry_id),
+                                  (shape.width(), shape.depth(), shape.height())))
+    return boxes
