@@ -134,10 +134,12 @@ def write_snapshot_sheet(signals, config, out_dir: Path) -> Path | None:
         _operator_view(row[1], out_dir / f"snapshot_{t:g}s.png")
         _haptic_view(row[2], signals, t, config.haptic.device.workspace_radius_m)
     handles, labels = axes[0][0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1 - 0.3 / fig.get_size_inches()[1]),
+    height_in = fig.get_size_inches()[1]
+    fig.suptitle("Snapshots (as the paper's Figs. 9, 10): global view, operator view, haptic device",
+                 y=1 - 0.1 / height_in, va="top")
+    fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1 - 0.45 / height_in),
                fontsize=8, ncol=3, frameon=False)
-    fig.suptitle("Snapshots (as the paper's Figs. 9, 10): global view, operator view, haptic device")
-    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / fig.get_size_inches()[1]))
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.8 / height_in))
     path = out_dir / "snapshots.png"
     fig.savefig(path, dpi=90)
     plt.close(fig)

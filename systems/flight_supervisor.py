@@ -53,6 +53,16 @@ class SupervisorParams:
     """Estimated vertical speed below which the vehicle counts as stopped [m/s]."""
     touchdown_time_s: float = 0.5
     """How long it must stay stopped to declare touch-down [s]."""
+    pan_ramp_s: Optional[float] = None
+    """The ``pan_gate`` output rises linearly from 0 to 1 over this time after the
+    take-off ends [s] (0 or None: a step; the diagram sets None to one pan period,
+    2 pi / omega). A step starts the pan-scanning (eq. 4) at full amplitude and an
+    arbitrary phase: the swing's centre lands up to A / omega (29 deg) off the take-off
+    yaw, and the haptic yaw cue (eq. 17, which expects the steady swing) kicks the
+    handle with ~4.5 N while the yaw loop catches up. A linear ramp over a whole
+    period leaves the centre at the take-off yaw for any phase: with T = 2 pi / omega,
+    the yaw gathered during the ramp, -(A / omega) cos(omega t_0), cancels the offset
+    +(A / omega) cos(omega t_0) of the steady swing that follows."""
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
@@ -62,6 +72,8 @@ class SupervisorParams:
                      "touchdown_time_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"supervisor.{name} must be positive")
+        if self.pan_ramp_s is not None and not self.pan_ramp_s >= 0:
+            raise ValueError(f"supervisor.pan_ramp_s must be >= 0, got {self.pan_ramp_s!r}")
         if self.landing_time_s is not None and self.landing_time_s <= self.takeoff_time_s:
             raise ValueError("supervisor.landing_time_s must come after takeoff_time_s")
 
@@ -91,11 +103,13 @@ class FlightSupervisor(LeafSystem):
         - enable
         - mode
         - flying
+        - pan_gate
 
     ``v_command``/``psi_dot_command``: the operator's (or reference generator's)
     ^H v and psi_dot; ``v_hat``: ^H v_hat_Q. ``enable`` arms the tracker; ``mode`` is a
-    :class:`FlightMode`; ``flying`` is 1 in FLYING (e.g. to gate the pan-scanning, which
-    the vehicle only flies then). All outputs are sampled in the update (no feedthrough).
+    :class:`FlightMode`; ``flying`` is 1 in FLYING; ``pan_gate`` ramps from 0 to 1 over
+    ``pan_ramp_s`` in FLYING and is 0 otherwise (it gates the pan-scanning, which the
+    vehicle only flies then). All outputs are sampled in the update (no feedthrough).
     """
 
     def __init__(self, params: SupervisorParams):
@@ -107,7 +121,8 @@ class FlightSupervisor(LeafSystem):
         self._v_hat = self.DeclareVectorInputPort("v_hat", 3)
         self._internal = int(self.DeclareDiscreteState(4))
         self._outputs = []
-        for name, size in (("v_r", 3), ("psi_dot_r", 1), ("enable", 1), ("mode", 1), ("flying", 1)):
+        for name, size in (("v_r", 3), ("psi_dot_r", 1), ("enable", 1), ("mode", 1), ("flying", 1),
+                           ("pan_gate", 1)):
             index = self.DeclareDiscreteState(size)
             self.DeclareStateOutputPort(name, index)
             self._outputs.append(int(index))
@@ -160,6 +175,8 @@ class FlightSupervisor(LeafSystem):
         armed = mode in (FlightMode.TAKEOFF, FlightMode.FLYING, FlightMode.LANDING)
         internal[:] = x
         flying = 1.0 if mode == FlightMode.FLYING else 0.0
+        ramp = self.params.pan_ramp_s
+        pan_gate = flying * (min(1.0, x[_IN_MODE] / ramp) if ramp else 1.0)
         for index, value in zip(self._outputs, (v_r, psi_dot_r, 1.0 if armed else 0.0, float(mode),
-                                                flying)):
+                                                flying, pan_gate)):
             discrete_state.get_mutable_value(index)[:] = value

@@ -110,16 +110,23 @@ class ObstacleMapParams:
     """Particles nearer than this to O_Q [m] lie in the depth camera's blind zone (~0.5 m
     minimum range plus the camera's offset from O_Q): a farther measurement in their cell
     does not replace them, so a close obstacle is remembered until ``blind_max_age_s``."""
-    blind_max_age_s: float = 8.0
+    blind_max_age_s: float = 12.0
     """Particles nearer than ``min_observable_range_m`` expire when older than this [s]
     (instead of ``max_age_s``): the camera cannot see them again, so with the shorter
     limit a vehicle held against an obstacle by a steady push would forget it after
-    ``max_age_s`` and creep in (measured: the arena column, pushed at 0.37 m/s,
-    forgotten 4 s after it entered the blind zone, 0.34 m and a collision). Still
-    finite: it bounds the dead-reckoning drift of what is remembered."""
-    max_age_s: float = 4.0
-    """Particles older than this expire [s]: the map is limited in time (Sec. V); a bit
-    more than half a pan-scanning period (2 pi / omega = 6.3 s at 1 rad/s)."""
+    ``max_age_s`` and creep in (measured with a 4 s limit: the arena column, pushed at
+    0.37 m/s, forgotten 4 s after it entered the blind zone, 0.34 m and a collision).
+    Still finite: it bounds the dead-reckoning drift of what is remembered."""
+    max_age_s: float = 10.0
+    """Particles older than this expire [s]: the map is limited in time (Sec. V). The
+    pan sweep (about +-51 deg around the camera axis) refreshes what lies ahead every
+    period (2 pi / omega = 6.3 s at 1 rad/s); what the vehicle has passed (a desk
+    beside it, an obstacle behind after a turn) is never seen again, and is kept for
+    about one and a half periods. Measured in the office run: with 4 s the estimated
+    distance exceeded the true one in 45 % of the flight (sides and behind forgotten),
+    with 10 s in 22 %, the rest next to the take-off spot (never in view). The drift
+    of a remembered point is that of the velocity estimate's integral (0.015 m/s RMS
+    error in flight)."""
     max_range_m: float = 4.0
     """Particles farther than this from O_H expire and farther points do not enter [m]:
     the map is limited in space (Sec. V); the Xtion's useful range."""

@@ -190,3 +190,45 @@ def test_no_landing_without_landing_time():
 def test_invalid_params_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         FlightSupervisor(SupervisorParams(**{field: value}))
+
+
+@pytest.mark.parametrize("ramp_s", [0.0, 0.6])
+def test_pan_gate_ramps_up_after_the_takeoff_and_drops_when_landing(ramp_s):
+    """dt = 3 ms: the gate is 0 before FLYING, then (time in FLYING) / pan_ramp_s up to 1
+    (with 0: 1 at once), and 0 again in LANDING."""
+    rig = flying_rig(pan_ramp_s=ramp_s)
+    gate = rig.sys.GetOutputPort("pan_gate")
+    assert gate.Eval(rig.context)[0] == (1.0 if ramp_s == 0 else 0.0)  # the first FLYING step
+    for j in range(1, 300):
+        rig.step(0.0)
+        expected = 1.0 if ramp_s == 0 else min(1.0, j * 0.003 / ramp_s)
+        assert gate.Eval(rig.context)[0] == pytest.approx(expected, abs=1e-12), j
+    rig.step_until(FlightMode.LANDING, 0.0)
+    assert gate.Eval(rig.context)[0] == 0.0
+
+
+def test_negative_pan_ramp_is_refused():
+    with pytest.raises(ValueError, match="supervisor.pan_ramp_s"):
+        SupervisorParams(pan_ramp_s=-1.0).validate()
+
+
+@pytest.mark.parametrize("phase", [0.0, 1.0, 2.5, 4.0])
+def test_a_one_period_pan_ramp_starts_the_swing_centred_on_the_takeoff_yaw(phase):
+    """psi = integral of pan_gate * A sin(omega t + phase) (a yaw that follows eq. 4
+    exactly): after a ramp over one period 2 pi / omega the swing's centre (its mean over
+    a period) is the take-off yaw, 0; with a step it is off by (A / omega) cos(...)."""
+    A, omega = 0.5, 1.0
+    centres = {}
+    for ramp in (2 * np.pi / omega, 0.0):
+        rig = flying_rig(pan_ramp_s=ramp, landing_time_s=None)
+        t_start = rig.k * rig.dt
+        gate = rig.sys.GetOutputPort("pan_gate")
+        psi, history = 0.0, []
+        for _ in range(int(4 * np.pi / omega / rig.dt)):  # the ramp, then one full period
+            t = rig.k * rig.dt
+            psi += rig.dt * gate.Eval(rig.context)[0] * A * np.sin(omega * t + phase)
+            history.append(psi)
+            rig.step(0.0)
+        centres[ramp] = np.mean(history[len(history) // 2:])
+    assert abs(centres[2 * np.pi]) < 0.003  # rad, the Euler sum's step error
+    assert centres[0.0] == pytest.approx(A / omega * np.cos(omega * t_start + phase), abs=0.003)

@@ -26,7 +26,7 @@ def _window(signal, t0, t1):
 
 @pytest.fixture(scope="module")
 def pan_scanning():
-    return simulate(load_scenario(None, BASE + ("duration_s=18.5",)))
+    return simulate(load_scenario(None, BASE + ("duration_s=22",)))
 
 
 @pytest.fixture(scope="module")
@@ -48,12 +48,13 @@ def test_pushing_forward_flies_along_alpha(no_pan_scanning):
 
 def test_pan_scanning_swings_the_yaw_but_the_uav_flies_straight(pan_scanning):
     s = pan_scanning.signals
-    t, psi = _window(s["true_euler"], 8.0, 18.5)
+    # from the end of the pan's one-period fade-in (supervisor.pan_ramp_s), ~10.5 s
+    t, psi = _window(s["true_euler"], 11.0, 22.0)
     amplitude = abs(fit_sinusoid(t, np.unwrap(psi[:, 2]), 1.0))
     params = pan_scanning.sim.systems["reference_generator"].params
     expected = params.A_prime * params.A / params.omega
     assert amplitude == pytest.approx(expected, rel=0.1)
-    _, p = _window(s["true_position"], 8.0, 18.5)
+    _, p = _window(s["true_position"], 11.0, 22.0)
     xy = p[:, :2] - p[:, :2].mean(axis=0)
     direction = np.linalg.svd(xy)[2][0]
     along = xy @ direction

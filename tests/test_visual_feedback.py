@@ -11,7 +11,7 @@ from uavdiagram.run import simulate
 from uavdiagram.visual_feedback import VIDEO_NAME
 
 HOVER_WITH_PAN = [
-    "output.recording=false", "duration_s=24", "velocity_source.kind=ideal",
+    "output.recording=false", "duration_s=34", "velocity_source.kind=ideal",
     "operator.kind=haptic", "supervisor.takeoff_time_s=1.0",
     "vehicle.initial_position_m=[-1.5, 2.5, 0.0]", "vehicle.initial_yaw_deg=-45",
     "visual_feedback.snapshot_times_s=[12.0]",
@@ -42,7 +42,7 @@ def test_operator_view_video_and_snapshot_are_written(hover_with_pan):
     frames = int(video.get(cv2.CAP_PROP_FRAME_COUNT))
     ok, frame = video.read()
     video.release()
-    assert ok and frames == pytest.approx(24 * 30, abs=2)
+    assert ok and frames == pytest.approx(run.config.duration_s * 30, abs=2)
     width, height = run.config.camera.rgbd.width, run.config.camera.rgbd.height
     assert frame.shape[1] > width and frame.shape[0] > height, "a canvas larger than the image"
     snapshots = list(out.glob("snapshot_*.png"))

@@ -1,4 +1,5 @@
-"""The arena (paper Sec. VII): textures, geometry, distance queries and rendering."""
+"""The worlds of paper Sec. VII (arena, office): textures, geometry, distance queries and
+rendering."""
 
 from __future__ import annotations
 
@@ -17,13 +18,16 @@ from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
 from uavdiagram import textures
 from uavdiagram.rendering import add_render_engine
-from uavdiagram.world import SCENARIOS_DIR, WorldConfig, add_world
+from uavdiagram.world import SCENARIOS_DIR, WorldConfig, add_world, world_boxes
 
 # Camera 1.5 m in front of the obstacle's -x face (x = 0.05), looking +x, 30 deg down.
 OBSTACLE_FACE_X = 0.05
 CAMERA_PITCH = np.radians(30.0)
 CAMERA_HEIGHT = 1.0
 Z_FAR = 10.0  # [m] beyond the farthest wall seen from the camera poses below
+#: every world SDF under scenarios/ (the textures of SURFACES are exactly theirs)
+WORLD_MODELS = ("models/arena.sdf", "models/office.sdf")
+OFFICE = WorldConfig(model="models/office.sdf")
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -47,21 +51,35 @@ CAMERAS = {
 }
 
 
-@pytest.fixture(scope="module")
-def arena():
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.001)
-    info = add_world(plant, Parser(plant), WorldConfig())
-    plant.Finalize()
+#: views of scenarios/office.yaml's flight, 1.35 m up, the camera 30 deg down
+OFFICE_CAMERAS = {
+    # from the south end of the corridor, along it: desks, chairs, floor, wall_north, shelf_a
+    "corridor": _camera_pose([-3.2, 0.6, 1.35], CAMERA_PITCH, 0.0),
+    # past desk_3 after the turn, toward wall_east: desk_4, shelf_c, floor
+    "east": _camera_pose([1.4, 0.7, 1.35], CAMERA_PITCH, -np.pi / 2),
+}
+
+
+def _add_sensors(builder, scene_graph, cameras: dict) -> dict:
     renderer = add_render_engine(scene_graph)
     config = CameraConfig(
         width=240, height=320, focal=CameraConfig.FovDegrees(y=58), renderer_name=renderer, z_far=Z_FAR
     )
     color, depth = config.MakeCameras()
     sensors = {}
-    for name, X_WC in CAMERAS.items():
+    for name, X_WC in cameras.items():
         sensors[name] = builder.AddSystem(RgbdSensor(scene_graph.world_frame_id(), X_WC, color, depth))
         builder.Connect(scene_graph.get_query_output_port(), sensors[name].query_object_input_port())
+    return sensors
+
+
+@pytest.fixture(scope="module")
+def arena():
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.001)
+    info = add_world(plant, Parser(plant), WorldConfig())
+    plant.Finalize()
+    sensors = _add_sensors(builder, scene_graph, CAMERAS)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     return dict(plant=plant, scene_graph=scene_graph, info=info, diagram=diagram, context=context,
@@ -114,9 +132,19 @@ def test_world_config_from_yaml():
         yaml_load_typed(schema=WorldConfig, data="texture_sed: 7")
 
 
-def test_sdf_uses_exactly_the_generated_textures():
-    sdf = (SCENARIOS_DIR / WorldConfig().model).read_text()
-    assert set(re.findall(r"package://uavdiagram_textures/(\w+)\.png", sdf)) == set(textures.SURFACES)
+def _sdf_textures(model: str) -> set[str]:
+    sdf = (SCENARIOS_DIR / model).read_text()
+    return set(re.findall(r"package://uavdiagram_textures/(\w+)\.png", sdf))
+
+
+@pytest.mark.parametrize("model", WORLD_MODELS)
+def test_sdf_textures_are_generated(model):
+    used = _sdf_textures(model)
+    assert used and used <= set(textures.SURFACES), used - set(textures.SURFACES)
+
+
+def test_every_generated_texture_is_used():
+    assert set().union(*map(_sdf_textures, WORLD_MODELS)) == set(textures.SURFACES)
 
 
 def test_arena_geometry(arena):
@@ -136,6 +164,14 @@ def test_arena_geometry(arena):
             assert path.startswith(str(textures.cache_dir(0))) and path.endswith(".png"), path
 
 
+def signed_distance(world: dict, p_WQ, name: str) -> float:
+    """Signed distance from the point p_WQ to the world's geometry ``name`` [m]."""
+    sg = world["scene_graph"]
+    query = sg.get_query_output_port().Eval(sg.GetMyContextFromRoot(world["context"]))
+    results = {r.id_G: r.distance for r in query.ComputeSignedDistanceToPoint(np.array(p_WQ, float))}
+    return results[world["info"].geometry_ids[name]]
+
+
 @pytest.mark.parametrize(
     "p_WQ, name, expected",
     [
@@ -150,10 +186,7 @@ def test_arena_geometry(arena):
     ],
 )
 def test_signed_distance_to_point(arena, p_WQ, name, expected):
-    sg = arena["scene_graph"]
-    query = sg.get_query_output_port().Eval(sg.GetMyContextFromRoot(arena["context"]))
-    results = {r.id_G: r.distance for r in query.ComputeSignedDistanceToPoint(np.array(p_WQ, float))}
-    assert results[arena["info"].geometry_ids[name]] == pytest.approx(expected, abs=0.01)
+    assert signed_distance(arena, p_WQ, name) == pytest.approx(expected, abs=0.01)
 
 
 def test_nearest_non_floor_obstacle(arena):
@@ -174,9 +207,10 @@ def _render(arena, name):
     return rgb, depth
 
 
-@pytest.mark.parametrize("name", sorted(CAMERAS))
-def test_rendered_images_are_textured(arena, name):
-    rgb, depth = _render(arena, name)
+@pytest.mark.parametrize("world, name", [("arena", n) for n in sorted(CAMERAS)]
+                         + [("office", n) for n in sorted(OFFICE_CAMERAS)])
+def test_rendered_images_are_textured(request, world, name):
+    rgb, depth = _render(request.getfixturevalue(world), name)
     assert rgb.shape == (320, 240, 3) and depth.shape == (320, 240)
     grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY).astype(np.float32)
     gradient = np.hypot(cv2.Sobel(grey, cv2.CV_32F, 1, 0), cv2.Sobel(grey, cv2.CV_32F, 0, 1)) / 8
@@ -196,3 +230,63 @@ def test_rendered_depth_of_obstacle(arena):
     # The optical axis hits the obstacle's face 1.5 m ahead: depth 1.5 / cos(pitch).
     centre = depth[159:161, 119:121]
     assert centre == pytest.approx(1.5 / np.cos(CAMERA_PITCH), abs=0.01)
+
+
+@pytest.fixture(scope="module")
+def office():
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.001)
+    info = add_world(plant, Parser(plant), OFFICE)
+    plant.Finalize()
+    sensors = _add_sensors(builder, scene_graph, OFFICE_CAMERAS)
+    diagram = builder.Build()
+    return dict(plant=plant, scene_graph=scene_graph, info=info, context=diagram.CreateDefaultContext(),
+                sensors=sensors)
+
+
+def test_office_geometry(office):
+    plant, info = office["plant"], office["info"]
+    inspector = office["scene_graph"].model_inspector()
+    desks = [f"desk_{i}_top" for i in range(1, 5)]
+    chairs = [f"chair_{i}_{part}" for i in range(1, 4) for part in ("seat", "back", "post")]
+    for name in ("floor", "wall_north", "wall_south", "wall_west", "wall_east", "ceiling",
+                 "shelf_a", "shelf_b", "shelf_c", "cabinet", "desk_1_leg_0", *desks, *chairs):
+        assert inspector.GetProximityProperties(info.geometry_ids[name]) is not None, name
+    assert info.floor_id == info.geometry_ids["floor"]
+    assert len(info.obstacle_ids) == len(info.geometry_ids) - 1
+    # Every visual carries a generated texture (package:// resolved at parse time).
+    stems = set()
+    for body_index in plant.GetBodyIndices(info.model_instance):
+        for geometry_id in plant.GetVisualGeometriesForBody(plant.get_body(body_index)):
+            path = inspector.GetProperties(geometry_id, Role.kPerception).GetProperty("phong", "diffuse_map")
+            assert path.startswith(str(textures.cache_dir(0))) and path.endswith(".png"), path
+            stems.add(path.rsplit("/", 1)[-1][:-4])
+    assert stems == _sdf_textures(OFFICE.model)
+
+
+@pytest.mark.parametrize(
+    "p_WQ, name, expected",
+    [
+        ([3.0, 0.0, 1.5], "wall_north", 1.0),
+        ([-3.3, 0.6, 1.0], "wall_south", 0.7),
+        ([0.0, 2.0, 2.4], "wall_west", 1.0),
+        ([1.6, -2.2, 1.35], "wall_east", 0.8),
+        ([0.0, 0.0, 2.3], "ceiling", 0.5),
+        ([0.5, 0.6, 1.35], "desk_3_top", 0.6),  # over a desk at the take-off height
+        ([-0.8, 0.6, 1.35], "desk_1_top", np.hypot(0.6, 0.6)),  # between desk_1 and desk_2
+        ([-0.8, 0.6, 1.35], "desk_2_top", np.hypot(0.6, 0.6)),
+        ([-0.8, -1.25, 1.475], "chair_2_seat", 1.0),
+        ([3.0, 1.4, 1.0], "shelf_a", 0.6),
+    ],
+)
+def test_office_signed_distance_to_point(office, p_WQ, name, expected):
+    assert signed_distance(office, p_WQ, name) == pytest.approx(expected, abs=0.01)
+
+
+def test_world_boxes_give_each_box_its_pose_and_size():
+    boxes = {box.name: box for box in world_boxes(WorldConfig())}
+    column = boxes["obstacle"]
+    assert column.size == pytest.approx((0.5, 0.5, 3.0))
+    assert column.X_WG.translation() == pytest.approx([0.3, -0.2, 1.5])
+    assert boxes["floor"].size == pytest.approx((10.0, 10.0, 0.5))
+    assert {"wall_north", "ceiling", "box_a"} <= boxes.keys()

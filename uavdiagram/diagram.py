@@ -11,6 +11,7 @@ the ``ideal`` velocity source).
 """
 
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +27,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.sensors import RgbdSensor
 
 from systems.depth_noise import DepthNoiseModel
-from systems.flight_supervisor import FlightSupervisor
+from systems.flight_supervisor import FlightSupervisor, SupervisorParams
 from systems.proximity_monitor import ProximityMonitor
 from systems.rgbd_odometry import RgbdOdometry
 from systems.velocity_script import VelocityScript
@@ -89,7 +90,7 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
 
     camera = _add_camera(w, scene_graph, plant, model) if config.camera.enabled else None
     v_hat = w.source("velocity_source.v_hat", _add_velocity_source(w, camera, vehicle, onboard))
-    supervisor = w.add("supervisor", FlightSupervisor(config.supervisor))
+    supervisor = w.add("supervisor", FlightSupervisor(supervisor_params(config)))
     v_command, psi_dot_command, psi_dot_operator = _add_operator(w, vehicle, onboard, v_hat, supervisor)
     w.log("v_d", v_command, _xyz("v_d"), "m/s (H)")
     if camera is not None and config.obstacles.enabled:
@@ -188,13 +189,22 @@ def _add_velocity_source(w: Wiring, camera: _Camera, vehicle: Vehicle, onboard) 
     return add_ideal_velocity_source(w, vehicle)
 
 
+def supervisor_params(config: ScenarioConfig) -> SupervisorParams:
+    """The supervisor's parameters, ``pan_ramp_s`` None resolved to one pan period
+    2 pi / omega when the haptic operator pans (a step otherwise)."""
+    params, generator = config.supervisor, config.reference.generator
+    if params.pan_ramp_s is None and config.operator.kind == "haptic" and generator.pan_scanning:
+        return dataclasses.replace(params, pan_ramp_s=2 * np.pi / generator.omega)
+    return params
+
+
 def _add_operator(w: Wiring, vehicle: Vehicle, onboard, v_hat: OutputPort, supervisor):
     """The operator's (^H v, psi_dot) command — the haptic loop (eqs. 1-8, 15-18) with
     pan-scanning while flying, or the velocity script — and the operator's own yaw-rate
     command psi_dot_d (without the pan)."""
     if w.config.operator.kind == "haptic":
         operator = add_haptic_operator(w, vehicle.R_QC, v_hat, onboard.attitude.GetOutputPort("psi_dot_hat"))
-        w.builder.Connect(supervisor.GetOutputPort("flying"), operator.reference.GetInputPort("pan_gate"))
+        w.builder.Connect(supervisor.GetOutputPort("pan_gate"), operator.reference.GetInputPort("pan_gate"))
         return operator.v_command, operator.psi_dot_command, operator.psi_dot_d
     script = w.add("operator", VelocityScript(w.config.operator.script))
     return script.GetOutputPort("v_d"), script.GetOutputPort("psi_dot_d"), script.GetOutputPort("psi_dot_d")

@@ -38,8 +38,8 @@ from uavdiagram.vehicle import Vehicle
 #: prefix of MeshcatVisualizer's paths (MeshcatVisualizerParams.prefix default)
 VISUALIZER_PREFIX = "/drake/visualizer"
 #: geometry frames (``model/body``, as MeshcatVisualizer names them) hidden in recordings
-#: so that the arena can be seen from above; frames a world does not have are skipped
-HIDDEN_IN_RECORDING = ("arena/ceiling",)
+#: so that the room can be seen from above; frames a world does not have are skipped
+HIDDEN_IN_RECORDING = ("arena/ceiling", "office/ceiling")
 #: root of every object this module adds
 RECORDING_PREFIX = "/recording"
 FRUSTUM_PATH = f"{RECORDING_PREFIX}/camera_frustum"

@@ -1,4 +1,4 @@
-"""Deterministic, high-contrast textures for the arena surfaces (paper Sec. VII).
+"""Deterministic, high-contrast textures for the arena and office surfaces (paper Sec. VII).
 
 The real arena was black and had to be dressed with "a textured carpet, a desk, several
 boxes and other objects" so that the onboard dense RGB-D odometry had something to
@@ -40,7 +40,7 @@ class Surface:
     light_rgb: tuple[int, int, int]  # colour of grey level 255 (0-255)
 
 
-# Names are the file stems used by scenarios/models/arena.sdf.
+# Names are the file stems the world SDFs under scenarios/models/ use.
 SURFACES: dict[str, Surface] = {
     "floor_carpet": Surface(10.0, 10.0, 1024, (25, 20, 45), (235, 200, 150)),
     "wall_north": Surface(10.4, 3.0, 1024, (20, 35, 30), (210, 235, 220)),
@@ -57,6 +57,22 @@ SURFACES: dict[str, Surface] = {
     "box_c": Surface(0.5, 0.5, 512, (40, 10, 40), (250, 190, 240)),
     "box_d": Surface(0.45, 0.45, 512, (10, 30, 40), (170, 240, 250)),
     "box_e": Surface(0.7, 0.7, 512, (45, 40, 10), (250, 245, 150)),
+    # scenarios/models/office.sdf (it also uses desk_top, desk_leg and cabinet)
+    "office_floor": Surface(8.0, 6.0, 1024, (35, 25, 20), (225, 215, 190)),
+    "office_wall_north": Surface(6.4, 2.8, 1024, (25, 35, 45), (215, 230, 240)),
+    "office_wall_south": Surface(6.4, 2.8, 1024, (45, 30, 30), (245, 225, 215)),
+    "office_wall_west": Surface(8.4, 2.8, 1024, (30, 40, 25), (225, 240, 205)),
+    "office_wall_east": Surface(8.4, 2.8, 1024, (40, 30, 45), (235, 220, 245)),
+    "office_ceiling": Surface(8.4, 6.4, 1024, (35, 35, 40), (240, 240, 230)),
+    "desk_top_b": Surface(1.6, 0.8, 512, (20, 30, 20), (210, 240, 200)),
+    "desk_top_c": Surface(1.6, 0.8, 512, (40, 20, 30), (250, 200, 220)),
+    "desk_top_d": Surface(1.6, 0.8, 512, (20, 25, 40), (200, 215, 250)),
+    "chair_seat": Surface(0.45, 0.45, 512, (10, 20, 50), (150, 200, 255)),
+    "chair_back": Surface(0.45, 0.5, 512, (15, 15, 45), (170, 190, 250)),
+    "chair_post": Surface(0.05, 0.425, 256, (20, 20, 20), (210, 210, 210)),
+    "shelf_a": Surface(1.1, 1.9, 512, (50, 25, 5), (250, 215, 140)),
+    "shelf_b": Surface(1.1, 1.9, 512, (5, 35, 35), (160, 245, 235)),
+    "shelf_c": Surface(1.1, 1.9, 512, (45, 10, 20), (250, 180, 190)),
 }
 
 
