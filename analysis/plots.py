@@ -90,8 +90,7 @@ def plot_haptic_force(signals, path: Path) -> None:
         axes[1].plot(f_h.t, f_h.data[:, i], color=colour, lw=0.7, label=rf"$f_{{h,{axis}}}$")
     axes[0].set_ylabel(r"device force $\tau$ (D) [N]")
     axes[1].set_ylabel(r"hand force $f_h$ (D) [N]")
-    lines = [line for line in axes[1].get_lines()]
-    axes[1].legend(lines, [line.get_label() for line in lines], loc="upper right", fontsize=8, ncol=3)
+    axes[1].legend(handles=axes[1].get_lines(), loc="upper right", fontsize=8, ncol=3)
     _finish(fig, axes, path, "Haptic feedback felt by the operator (eqs. 15-18; x forward, z down)")
 
 

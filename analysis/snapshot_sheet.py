@@ -16,8 +16,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle, Polygon, Wedge  # noqa: E402
 
-from systems.frames import R_QC, camera_yaw_in_Q  # noqa: E402
+from systems.frames import R_WH, camera_yaw_in_Q  # noqa: E402
 from systems.obstacle_map import PARTICLE_FIELDS  # noqa: E402
+from uavdiagram.vehicle import mounting_R_QC  # noqa: E402
 from uavdiagram.world import world_boxes  # noqa: E402
 
 #: horizontal field of view of the portrait camera drawn in the top view [deg]
@@ -51,20 +52,17 @@ def _draw_world(ax, boxes) -> None:
 
 
 def _map_points_W(signals, t: float, p_W: np.ndarray, psi: float) -> np.ndarray:
-    """The map's per-cell nearest particles at t, from H into W (R_H^W = R_x(pi) R_z(psi))."""
+    """The map's per-cell nearest particles at t, from H into W."""
     cells = signals["map_cells"].at(np.array([t]))[0].reshape(-1, len(PARTICLE_FIELDS))
     valid = cells[:, PARTICLE_FIELDS.index("valid")] > 0.5
-    p_H = cells[valid, :3]
-    c, s = np.cos(psi), np.sin(psi)
-    R_WH = np.array([[1, 0, 0], [0, -1, 0], [0, 0, -1]]) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    return p_W + p_H @ R_WH.T
+    return p_W + cells[valid, :3] @ R_WH(psi).T
 
 
 def _global_view(ax, signals, boxes, t: float, camera_yaw: float) -> None:
-    body, euler = signals["body_state"], signals["true_euler"]
-    path = body.data[:, 4:7]
-    now = body.t <= t
-    p_W = body.at(np.array([t]))[0, 4:7]
+    position, euler = signals["true_position"], signals["true_euler"]
+    path = position.data
+    now = position.t <= t
+    p_W = position.at(np.array([t]))[0]
     psi = float(euler.at(np.array([t]))[0, 2])
     _draw_world(ax, boxes)
     ax.plot(*_east_north(path), color="tab:red", lw=0.5, alpha=0.25)
@@ -120,13 +118,12 @@ def _haptic_view(ax, signals, t: float, radius_m: float) -> None:
 def write_snapshot_sheet(signals, config, out_dir: Path) -> Path | None:
     """Writes ``snapshots.png`` for ``config.visual_feedback.snapshot_times_s`` (None when
     there are no snapshot times or the run has no haptic device)."""
-    times = [t for t in config.visual_feedback.snapshot_times_s if t <= signals["body_state"].t[-1]]
+    times = [t for t in config.visual_feedback.snapshot_times_s if t <= signals["true_position"].t[-1]]
     if not times or "q" not in signals:
         return None
     out_dir = Path(out_dir)
     boxes = world_boxes(config.world)
-    camera = config.camera
-    camera_yaw = camera_yaw_in_Q(R_QC(np.radians(camera.yaw_right_deg), np.radians(camera.pitch_down_deg)))
+    camera_yaw = camera_yaw_in_Q(mounting_R_QC(config.camera))
     fig, axes = plt.subplots(len(times), 3, figsize=(12, 3.6 * len(times)),
                              gridspec_kw={"width_ratios": [1, 1.5, 1]}, squeeze=False)
     for row, t in zip(axes, times):

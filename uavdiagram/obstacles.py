@@ -20,7 +20,7 @@ from systems.camera_view import CameraView
 from systems.floor_below import FloorBelow
 from systems.obstacle_avoidance import ObstacleAvoidance
 from systems.obstacle_map import PARTICLE_FIELDS, ObstacleMap
-from systems.obstacle_sectors import ObstacleSectors
+from systems.obstacle_sectors import POINT_FIELDS, ObstacleSectors
 from uavdiagram.wiring import Wiring
 
 
@@ -47,7 +47,7 @@ def add_obstacle_avoidance(w: Wiring, depth_image: OutputPort, K, vehicle, attit
     if settings.floor_below:
         floor = w.add("floor_below", FloorBelow(settings.floor, n_points))
         builder.Connect(sectors.GetOutputPort("points"), floor.GetInputPort("points"))
-        both = w.add("map_and_floor_points", Multiplexer([obstacle_points.size(), 4]))
+        both = w.add("map_and_floor_points", Multiplexer([obstacle_points.size(), len(POINT_FIELDS)]))
         builder.Connect(obstacle_points, both.get_input_port(0))
         builder.Connect(floor.GetOutputPort("floor_point"), both.get_input_port(1))
         obstacle_points = both.get_output_port()

@@ -77,12 +77,17 @@ class Vehicle:
     p_QC: np.ndarray
 
 
+def mounting_R_QC(camera_settings) -> np.ndarray:
+    """R_C^Q of the configured camera mounting (``CameraSettings``: yaw right, pitch down)."""
+    return R_QC(np.radians(camera_settings.yaw_right_deg), np.radians(camera_settings.pitch_down_deg))
+
+
 def load_vehicle(plant: MultibodyPlant, vehicle_config, camera_settings):
     """Parses the vehicle SDF into ``plant`` (before Finalize), welds the camera at its
     configured mounting. Returns (model_instance, R_C^Q, ^Q p_C)."""
     parser = Parser(plant)
     model = parser.AddModels(str(SCENARIOS_DIR / vehicle_config.model))[0]
-    R_QC_ = R_QC(np.radians(camera_settings.yaw_right_deg), np.radians(camera_settings.pitch_down_deg))
+    R_QC_ = mounting_R_QC(camera_settings)
     p_QC = np.asarray(camera_settings.p_QC_m, dtype=float)
     body_frame = plant.GetFrameByName("body", model)
     plant.WeldFrames(body_frame, plant.GetFrameByName("camera", model), X_BC(R_QC_, p_QC))
