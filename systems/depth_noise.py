@@ -54,20 +54,24 @@ class DepthNoiseParams:
 
 
 def corrupt_depth(depth: np.ndarray, params: DepthNoiseParams, rng: np.random.Generator) -> np.ndarray:
-    """Noisy, quantised depth [m] with NaN for every invalid pixel (float32)."""
-    z = depth.astype(np.float64)
-    valid = np.isfinite(z) & (z >= params.z_min_m) & (z <= params.z_max_m)
-    out = np.full(z.shape, np.nan)
-    zv = z[valid]
+    """Noisy, quantised depth [m] with NaN for every invalid pixel (float32).
+
+    Only the valid pixels are corrupted (one pass over the image to find them; NaN, inf
+    and Drake's 0 fail the range test), in float64 like the noise samples.
+    """
+    z = np.asarray(depth, dtype=np.float32).ravel()
+    index = np.flatnonzero((z >= params.z_min_m) & (z <= params.z_max_m))
+    zv = z[index].astype(np.float64)
     if params.enabled:
         sigma = params.sigma_0_m + params.sigma_2_per_m * (zv - params.z_0_m) ** 2
-        zv = zv + sigma * rng.standard_normal(zv.shape)
+        zv += sigma * rng.standard_normal(zv.shape)
         if params.subpixel:
             fb, s = params.focal_baseline_px_m, params.subpixel
             zv = fb / (np.round(fb / zv * s) / s)
-    out[valid] = zv
-    out[~((out >= params.z_min_m) & (out <= params.z_max_m))] = np.nan
-    return out.astype(np.float32)
+    keep = (zv >= params.z_min_m) & (zv <= params.z_max_m)
+    out = np.full(z.shape, np.nan, dtype=np.float32)
+    out[index[keep]] = zv[keep]
+    return out.reshape(np.shape(depth))
 
 
 class DepthNoiseModel(LeafSystem):

@@ -36,17 +36,20 @@ operator's command caused by v_o is felt through the cue (the paper's obstacle c
 Rate
 ----
 ``period_s = 0`` (default): stateless, tau is a direct-feedthrough function of the
-inputs. The device dynamics (eq. 1) are continuous and its q, q_dot come from its state,
-so the loop device -> feedback -> device has no algebraic loop, the device + feedback
-(+ hand) diagram is purely continuous and can be linearised as a whole, and the
-integrator is not forced to stop 1000 times per second. The real servo loop runs at
-1 kHz (omega.6: up to ~4 kHz); its zero-order hold delays the force by T/2 = 0.5 ms on
-average, a phase lag of 0.012 rad at the handle's ~23 rad/s mode with the defaults:
-negligible, hence the continuous default.
-``period_s > 0`` (e.g. 0.001): the servo loop as sampled data: every period tau is
-computed from the inputs at that instant and held (zero-order hold, outputs from the
-discrete state) until the next sample; use it to study sampled-data effects such as the
-energy a held stiffness injects (K T / 2 of equivalent negative damping).
+inputs. The device (eq. 1) is stepped at the haptic/IMU clock (500 Hz) and its q, q_dot
+come from its discrete state, so the loop device -> feedback -> device has no algebraic
+loop: at every step t_k the device reads tau(q_k, q_dot_k, ...) and holds it over the
+step (the zero-order hold of a servo loop that computes the force from the latest
+encoder sample), with no added delay, and the device + feedback (+ hand) diagram is one
+discrete group that Drake can linearise as a whole. tau, q_tilde and input_fault are
+computed together once per change of the inputs (one cache entry, i.e. once per step)
+and every port serves its rows of it.
+``period_s > 0`` (e.g. 0.002): the feedback as its own sampled block: every period
+tau is computed from the inputs at that instant and held (outputs from the discrete
+state) until the next sample. A device stepping at the same instants reads the previous
+sample: one period of added delay in the haptic loop (a phase lag of omega period_s,
+0.05 rad at the handle's ~23 rad/s mode for 2 ms); use it to study sampled-data
+effects.
 
 Saturation: the device block (``systems/haptic_device.py``) bounds the applied force by
 its norm at the omega.6's 12 N; this block outputs the commanded force.
@@ -66,7 +69,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pydrake.systems.framework import LeafSystem_
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from systems.reference_generator import ReferenceGeneratorParams
@@ -84,8 +88,9 @@ class HapticFeedbackParams:
     every gain is per D axis (x forward, y right, z down)."""
 
     period_s: float = 0.0
-    """Servo period [s]. 0 (default): continuous, direct feedthrough. > 0 (e.g. 0.001,
-    1 kHz): sampled with a zero-order hold, outputs from the discrete state."""
+    """Sample period [s]. 0 (default): direct feedthrough, evaluated at every step of the
+    discrete device (no added delay). > 0: sampled with a zero-order hold, outputs from
+    the discrete state (one period of added delay at the device's steps)."""
     B: list[float] = field(default_factory=lambda: [5.0, 5.0, 5.0])
     """Damping diag(B) of eq. 15 [N s/m]. 5 N s/m damps the bare 0.3 kg handle on the
     centring spring at zeta ~ 0.7 (~0.35 with the cue spring too) and is 1/6 of the
@@ -107,7 +112,7 @@ class HapticFeedbackParams:
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
         if not (math.isfinite(self.period_s) and self.period_s >= 0):
-            raise ValueError("haptic_feedback.period_s must be >= 0 (0: continuous), "
+            raise ValueError("haptic_feedback.period_s must be >= 0 (0: direct feedthrough), "
                              f"got {self.period_s}")
         for name in ("B", "K_f", "K"):
             value = getattr(self, name)
@@ -159,8 +164,9 @@ def HapticFeedback_(T):
         generator (the same alpha as eq. 2 used). ``tau``: control force of eq. 15 in D
         [N] (unsaturated; the device saturates it); ``q_tilde``: (q_tilde_x,
         q_tilde_psi, q_tilde_z) of eqs. 16-18 [m]; ``input_fault``: sum of the FAULT_*
-        bits of the inputs that are non-finite now. Direct feedthrough if ``period_s``
-        is 0, else zero-order hold from the discrete state.
+        bits of the inputs that are non-finite now. Direct feedthrough (one computation
+        per input change for all ports) if ``period_s`` is 0, else zero-order hold from
+        the discrete state.
 
         ``k_v`` [1/s] and ``k_psi`` [rad/(s m)] must be the reference generator's (eqs.
         2-3): q_tilde is the handle position that commands the estimated motion.
@@ -187,9 +193,15 @@ def HapticFeedback_(T):
             if params.period_s > 0:
                 self.DeclareDiscreteState(7)  # tau, q_tilde, input_fault (rest: all zero)
                 self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, 0.0, self._update)
+                self._stored = self._held_sample
                 prerequisites = {self.xd_ticket()}
             else:
-                prerequisites = {self.all_input_ports_ticket()}
+                self._now = self.DeclareCacheEntry(
+                    "tau, q_tilde, input_fault (eqs. 15-18)",
+                    ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_now),
+                    prerequisites_of_calc={self.all_input_ports_ticket()})
+                self._stored = self._now.Eval
+                prerequisites = {self._now.ticket()}
             start = 0
             for name, size in _OUTPUTS:
                 self.DeclareVectorOutputPort(name, size, self._output(slice(start, start + size)),
@@ -238,13 +250,16 @@ def HapticFeedback_(T):
         def _update(self, context, discrete_state):
             discrete_state.set_value(np.array(self._compute(context)))
 
+        def _held_sample(self, context):
+            return context.get_discrete_state_vector().CopyToVector()
+
+        def _calc_now(self, context, value):
+            value.set_value(np.array(self._compute(context)))
+
         def _output(self, rows):
-            if self.params.period_s > 0:
-                def calc(context, output):
-                    output.SetFromVector(context.get_discrete_state_vector().CopyToVector()[rows])
-            else:
-                def calc(context, output):
-                    output.SetFromVector(np.array(self._compute(context)[rows]))
+            """A port serving ``rows`` of the stored vector (cache entry or held sample)."""
+            def calc(context, output):
+                output.SetFromVector(self._stored(context)[rows])
             return calc
 
     return Impl

@@ -18,9 +18,15 @@ at once; the handle keeps its velocity. Re-grasping assumes the hand moves with 
 handle at the instant of the grasp (the hand's own motion while released is not
 modelled).
 
-Bilateral loop. The device integrates (M + m_h) q_ddot = tau + f_h + ..., so a device
+Bilateral loop. The device steps (M + m_h) q_ddot = tau + f_h + ..., so a device
 force tau displaces the hand: with a constant tau = F the handle settles at
 q_int + F / K_h, not at q_int.
+
+Rate. The block is stateless (direct feedthrough of q, q_dot): the discrete device
+(eq. 1, ``systems/haptic_device.py``) evaluates f_h and m_hand once per step, at its
+step instant t_k, from its state (q_k, q_dot_k) and the intention at t_k, and holds
+them over the step. No algebraic loop and no added delay (a sampled hand would push
+with the force of the previous step).
 
 Script. A timed list of :class:`HandCommand`. Entry i rules from t_i until the next entry.
 In 'hold' the intention moves linearly from q_i to q_{i+1} when the next entry is also
@@ -30,6 +36,7 @@ hand is not on the handle.
 """
 
 
+from bisect import bisect_right
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,7 +45,7 @@ from pydrake.systems.framework import LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from systems.haptic_device import HapticDeviceParams
-from systems.scalar_math import value_of
+from systems.scalar_math import is_finite, value_of
 
 HOLD, RELEASE = "hold", "release"
 
@@ -113,22 +120,38 @@ def validate_script(commands: list, workspace_radius_m: float) -> None:
 
 
 class HandScript:
-    """The intention of a validated script as a function of time (float only)."""
+    """The intention of a validated script as a function of time (float only): one
+    precomputed (holding, q_i, slope) per entry, found by bisection on the entry times."""
+
+    _OFF = (False, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def __init__(self, commands: list):
-        self._t = np.array([c.t for c in commands], dtype=float)
-        self._q = np.array([c.q for c in commands], dtype=float).reshape(-1, 3)
-        self._hold = [c.mode == HOLD for c in commands]
+        self._t = [float(c.t) for c in commands]
+        self._segments = [self._segment(commands, i) for i in range(len(commands))]
+
+    @staticmethod
+    def _segment(commands: list, i: int):
+        """(holding, q_i, q_int_dot) of entry i: the slope to the next entry when both hold."""
+        c = commands[i]
+        if c.mode != HOLD:
+            return HandScript._OFF
+        q_i = tuple(float(v) for v in c.q)
+        following = commands[i + 1] if i + 1 < len(commands) else None
+        if following is None or following.mode != HOLD:
+            return True, q_i, (0.0, 0.0, 0.0)
+        dt = following.t - c.t
+        return True, q_i, tuple((float(b) - a) / dt for a, b in zip(q_i, following.q))
 
     def intent_at(self, t: float):
         """(holding, q_int [m], q_int_dot [m/s]) at time t."""
-        i = int(np.searchsorted(self._t, t, side="right")) - 1
-        if i < 0 or not self._hold[i]:
-            return False, np.zeros(3), np.zeros(3)
-        if i + 1 < len(self._t) and self._hold[i + 1]:
-            slope = (self._q[i + 1] - self._q[i]) / (self._t[i + 1] - self._t[i])
-            return True, self._q[i] + slope * (t - self._t[i]), slope
-        return True, self._q[i].copy(), np.zeros(3)
+        i = bisect_right(self._t, t) - 1
+        if i < 0:
+            return self._OFF
+        holding, q_i, slope = self._segments[i]
+        if not holding:
+            return self._OFF
+        s = t - self._t[i]
+        return True, tuple(a + v * s for a, v in zip(q_i, slope)), slope
 
 
 @TemplateSystem.define("OperatorHand_")
@@ -193,9 +216,9 @@ def OperatorHand_(T):
 
         def _calc_f_h(self, context, output):
             holding, q_int, q_int_dot = self._intent(context)
-            q = self._q.Eval(context)
-            q_dot = self._q_dot.Eval(context)
-            if not holding or not np.isfinite(value_of(sum(q.tolist() + q_dot.tolist()))):
+            q = self._q.Eval(context).tolist()
+            q_dot = self._q_dot.Eval(context).tolist()
+            if not holding or not is_finite(q + q_dot):
                 output.SetFromVector(np.zeros(3))
                 return
             K, B = self.params.stiffness_N_per_m, self.params.damping_Ns_per_m
@@ -207,7 +230,7 @@ def OperatorHand_(T):
             output.SetFromVector(np.array(self.params.mass_kg if holding else [0.0] * 3))
 
         def _calc_q_intended(self, context, output):
-            output.SetFromVector(self._intent(context)[1])
+            output.SetFromVector(np.array(self._intent(context)[1]))
 
         def _calc_holding(self, context, output):
             output.SetFromVector(np.array([1.0 if self._intent(context)[0] else 0.0]))

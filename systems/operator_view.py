@@ -64,6 +64,7 @@ from pydrake.systems.sensors import ImageRgba8U
 from systems.camera_view import CameraView
 from systems.frames import R_HQ
 from systems.obstacle_map import PARTICLE_FIELDS, unpack_particles
+from systems.shared_value import SharedValue
 
 @dataclass
 class OperatorViewParams:
@@ -203,8 +204,8 @@ class OperatorView(LeafSystem):
         self._attitude_in = self.DeclareVectorInputPort("phi_theta_hat", 2)
         self._particles_in = self.DeclareVectorInputPort(
             "obstacle_particles", len(PARTICLE_FIELDS) * self.n_particles)
-        self._background = self.DeclareAbstractState(AbstractValue.Make(
-            np.zeros((self.canvas_height, self.canvas_width, 3), dtype=np.float32)))
+        self._background = self.DeclareAbstractState(AbstractValue.Make(SharedValue(
+            np.zeros((self.canvas_height, self.canvas_width, 3), dtype=np.float32))))
         blank = ImageRgba8U(self.canvas_width, self.canvas_height)
         blank.mutable_data[:, :, 3] = 255
         self._view = self.DeclareAbstractState(AbstractValue.Make(blank))
@@ -255,12 +256,13 @@ class OperatorView(LeafSystem):
 
     # --- update --------------------------------------------------------------------
     def _on_frame(self, context, state):
-        background = state.get_mutable_abstract_state(int(self._background)).get_mutable_value()
+        background_state = state.get_mutable_abstract_state(int(self._background))
         data, px, phi, theta, bad = self._read_inputs(context)
-        if self.fade != 1.0:
-            np.multiply(background, self.fade, out=background)
+        # a new canvas each frame: the stored one is shared by every copy of the state
+        background = background_state.get_value().value * np.float32(self.fade)
         if data is not None and not self._paste(background, data, px, phi, theta):
             bad = True
+        background_state.set_value(SharedValue(background))
         view = state.get_mutable_abstract_state(int(self._view)).get_mutable_value().mutable_data
         cv2.cvtColor(cv2.convertScaleAbs(background), cv2.COLOR_RGB2RGBA, dst=view)  # alpha 255
         self._draw_overlay(context, view, px)

@@ -55,15 +55,17 @@ Rate and latency
 ``period_s = 0`` (default): no state; every output is a direct-feedthrough function of
 the inputs and the context time. The tracker (500 Hz, outputs from its state) samples
 v_r and psi_dot_r at its own update instants, so the reference it uses at t_k is the
-one of q(t_k), v_o(t_k) and t_k: zero added latency, as in a 500 Hz controller that
-maps the handle and runs the PID in the same tick. No algebraic loop: q and q_dot come
-from the haptic device's state and v_o from the obstacle-avoidance state, and nothing
-downstream feeds back into q without an integrator (the haptic feedback's tau drives
-the device's acceleration). Being stateless also keeps an analysis diagram of the
-tracker plus this block at one discrete group, as Drake's ``Linearize`` requires.
-Prerequisites are declared per port: alpha, psi_bar_s, psi_dot_s and psi_bar_s_dot
-depend on time and the optional ``pan_gate`` only; v_r on q, v_o, gate and time; psi_dot_r
-on q, gate and time.
+one of q_k, v_o(t_k) and t_k: zero added latency, as in a 500 Hz controller that
+maps the handle and runs the PID in the same tick. No algebraic loop: q comes from the
+haptic device's discrete state (eq. 1 stepped at the same 500 Hz) and v_o from the
+obstacle-avoidance state, and nothing downstream feeds back into q within a step (the
+haptic feedback's tau enters the device's next step). Being stateless also keeps an
+analysis diagram of the tracker plus this block at one discrete group, as Drake's
+``Linearize`` requires. Prerequisites are declared per port: alpha, psi_bar_s,
+psi_dot_s and psi_bar_s_dot depend on time and the optional ``pan_gate`` only, computed
+once per (time, gate) in one cache entry that the other ports read; v_r on q, v_o, gate
+and time; psi_dot_r on q, gate and time. Every input changes only at the 500 Hz steps,
+so each port is computed at most once per step.
 
 ``period_s > 0``: a sampled block (e.g. 0.002, the tracker's 500 Hz): every period the
 outputs are computed from the inputs and stored in one discrete-state group, and the
@@ -109,7 +111,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pydrake.systems.framework import LeafSystem_
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from systems.frames import camera_yaw_in_Q
@@ -121,6 +124,9 @@ FAULT_Q, FAULT_V_O = 1, 2
 #: Output ports and sizes, in the order of the stored vector (sampled mode).
 _OUTPUTS = (("v_r", 3), ("psi_dot_r", 1), ("alpha", 1), ("psi_bar_s", 1), ("psi_dot_s", 1),
             ("psi_bar_s_dot", 1), ("input_fault", 1), ("psi_dot_d", 1))
+
+#: The pan-scanning ports (eqs. 4-6), in the order of :meth:`ReferenceGenerator.pan`.
+_PAN = ("alpha", "psi_bar_s", "psi_dot_s", "psi_bar_s_dot")
 
 
 @dataclass
@@ -281,25 +287,49 @@ def ReferenceGenerator_(T):
             self._v_o = self.DeclareVectorInputPort("v_o", 3)
             self._pan_gate = self.DeclareVectorInputPort("pan_gate", 1)
             if params.period_s > 0:
-                initial = self._compute(0.0, [0.0] * 3, [0.0] * 3, 0)
+                initial = self._compute(self.pan(0.0), [0.0] * 3, [0.0] * 3, 0)
                 self.DeclareDiscreteState(np.array(initial, dtype=float))
                 self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, 0.0, self._update)
-                tickets = {name: {self.xd_ticket()} for name, _ in _OUTPUTS}
+                self._declare_sampled_outputs()
             else:
-                time, q, v_o = self.time_ticket(), self._q.ticket(), self._v_o.ticket()
-                gate = self._pan_gate.ticket()
-                tickets = {"v_r": {time, q, v_o, gate}, "psi_dot_r": {time, q, gate},
-                           "alpha": {time, gate}, "psi_bar_s": {time, gate},
-                           "psi_dot_s": {time, gate}, "psi_bar_s_dot": {time, gate},
-                           "input_fault": {q, v_o}, "psi_dot_d": {q}}
-            start = 0
-            for name, size in _OUTPUTS:
-                calc = self._output(name, slice(start, start + size))
-                self.DeclareVectorOutputPort(name, size, calc, prerequisites_of_calc=tickets[name])
-                start += size
+                self._declare_feedthrough_outputs()
 
         def _construct_copy(self, other, converter=None):
             Impl._construct(self, other.params, converter=converter)
+
+        def _declare_sampled_outputs(self):
+            """Every port a slice of the stored vector (zero-order hold)."""
+            start = 0
+            for name, size in _OUTPUTS:
+                rows = slice(start, start + size)
+
+                def calc(context, output, rows=rows):
+                    output.SetFromVector(context.get_discrete_state_vector().CopyToVector()[rows])
+                self.DeclareVectorOutputPort(name, size, calc,
+                                             prerequisites_of_calc={self.xd_ticket()})
+                start += size
+
+        def _declare_feedthrough_outputs(self):
+            """Each port from its own prerequisites; eqs. 4-6 once per (time, pan_gate)."""
+            self._pan_cache = self.DeclareCacheEntry(
+                "pan-scanning terms (eqs. 4-6)",
+                ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_pan),
+                prerequisites_of_calc={self.time_ticket(), self._pan_gate.ticket()})
+            pan, q, v_o = self._pan_cache.ticket(), self._q.ticket(), self._v_o.ticket()
+            ports = {"v_r": (self._v_r_now, {pan, q, v_o}),
+                     "psi_dot_r": (self._psi_dot_r_now, {pan, q}),
+                     "input_fault": (self._fault_now, {q, v_o}),
+                     "psi_dot_d": (self._psi_dot_d_now, {q})}
+            for k, name in enumerate(_PAN):
+                ports[name] = (lambda context, k=k: self._pan_cache.Eval(context)[k:k + 1], {pan})
+            for name, size in _OUTPUTS:
+                values, tickets = ports[name]
+
+                def calc(context, output, values=values):
+                    output.SetFromVector(np.array(values(context)))
+                self.DeclareVectorOutputPort(name, size, calc, prerequisites_of_calc=tickets)
+
+        # -- the equations -----------------------------------------------------------------
 
         def pan_scanning(self, t, gate=1.0):
             """(psi_dot_s, psi_bar_s, psi_bar_s_dot) at time t (eqs. 4-5, corrected sign),
@@ -315,70 +345,78 @@ def ReferenceGenerator_(T):
             psi_bar_s_dot = gate * p.A_prime * p.A * fn.sin(phase)              # d/dt of (5)
             return psi_dot_s, psi_bar_s, psi_bar_s_dot
 
+        def pan(self, t, gate=1.0) -> list:
+            """[alpha, psi_bar_s, psi_dot_s, psi_bar_s_dot] at time t: eqs. 4-5 and eq. 6."""
+            psi_dot_s, psi_bar_s, psi_bar_s_dot = self.pan_scanning(t, gate)
+            alpha = self.params.alpha_0 - psi_bar_s                      # (6), see docstring
+            return [alpha, psi_bar_s, psi_dot_s, psi_bar_s_dot]
+
+        def _v_r(self, q, alpha, v_o) -> list:
+            """^H v_r of eq. 7: v_d of eq. 2 (clipped handle q) plus v_o."""
+            k_v, fn = self.params.k_v, self._math
+            v_d = [k_v * q[0] * fn.cos(alpha), k_v * q[0] * fn.sin(alpha), k_v * q[2]]  # (2)
+            return [v_d[i] + v_o[i] for i in range(3)]                   # (7)
+
+        def _psi_dot_d(self, q):
+            """psi_dot_d of eq. 3 (clipped handle q)."""
+            return -self.params.k_psi * q[1]
+
+        def _psi_dot_r(self, q, psi_dot_s):
+            """psi_dot_r of eq. 8 (clipped handle q)."""
+            return self._psi_dot_d(q) + psi_dot_s
+
+        def _compute(self, pan, q, v_o, fault):
+            """The stored vector (order of ``_OUTPUTS``) from the pan terms and the inputs."""
+            return (self._v_r(q, pan[0], v_o) + [self._psi_dot_r(q, pan[2])] + pan
+                    + [0.0 * pan[0] + float(fault), self._psi_dot_d(q)])
+
+        # -- inputs ------------------------------------------------------------------------
+
         def _gate(self, context):
             """The pan_gate input (1 when unconnected)."""
             return self._pan_gate.Eval(context)[0] if self._pan_gate.HasValue(context) else 1.0
 
-        def _compute(self, t, q, v_o, fault, gate=1.0):
-            """The stored/output vector: v_r, psi_dot_r, alpha, psi_bar_s, psi_dot_s,
-            psi_bar_s_dot, input_fault, psi_dot_d."""
-            p, fn = self.params, self._math
-            lim = p.handle_limit_m
-            q_x, q_y, q_z = (clip(qi, -lim, lim) for qi in q)
-            psi_dot_s, psi_bar_s, psi_bar_s_dot = self.pan_scanning(t, gate)
-            alpha = p.alpha_0 - psi_bar_s                                # (6), see docstring
-            v_d = [p.k_v * q_x * fn.cos(alpha), p.k_v * q_x * fn.sin(alpha), p.k_v * q_z]  # (2)
-            psi_dot_d = -p.k_psi * q_y                                   # (3)
-            v_r = [v_d[i] + v_o[i] for i in range(3)]                    # (7)
-            psi_dot_r = psi_dot_d + psi_dot_s                            # (8)
-            return v_r + [psi_dot_r, alpha, psi_bar_s, psi_dot_s, psi_bar_s_dot,
-                          0.0 * t + float(fault), psi_dot_d]
-
-        def _read_inputs(self, context):
-            """(q, v_o, fault bits) with non-finite inputs replaced by zero."""
-            fault = 0
+        def _read_q(self, context):
+            """(q clipped to +-handle_limit_m, FAULT_Q or 0); a non-finite q is the rest."""
             q = self._q.Eval(context).tolist()
             if not is_finite(q):
-                q, fault = [0.0, 0.0, 0.0], fault | FAULT_Q
-            v_o = [0.0, 0.0, 0.0]
-            if self._v_o.HasValue(context):
-                v_o = self._v_o.Eval(context).tolist()
-                if not is_finite(v_o):
-                    v_o, fault = [0.0, 0.0, 0.0], fault | FAULT_V_O
-            return q, v_o, fault
+                return [0.0, 0.0, 0.0], FAULT_Q
+            lim = self.params.handle_limit_m
+            return [clip(qi, -lim, lim) for qi in q], 0
 
-        def _values(self, context):
-            """The full output vector for the current context."""
-            q, v_o, fault = self._read_inputs(context)
-            return self._compute(context.get_time(), q, v_o, fault, self._gate(context))
+        def _read_v_o(self, context):
+            """(v_o, FAULT_V_O or 0); unconnected or non-finite is zero."""
+            if not self._v_o.HasValue(context):
+                return [0.0, 0.0, 0.0], 0
+            v_o = self._v_o.Eval(context).tolist()
+            if not is_finite(v_o):
+                return [0.0, 0.0, 0.0], FAULT_V_O
+            return v_o, 0
 
-        def _time_only(self, context):
-            """(alpha, psi_bar_s, psi_dot_s, psi_bar_s_dot): read only the pan gate, so that
-            these ports depend on time (and the pan gate) only, as declared."""
-            psi_dot_s, psi_bar_s, psi_bar_s_dot = self.pan_scanning(context.get_time(),
-                                                                    self._gate(context))
-            return [self.params.alpha_0 - psi_bar_s, psi_bar_s, psi_dot_s, psi_bar_s_dot]
+        # -- feedthrough ports and the sampled update --------------------------------------
+
+        def _calc_pan(self, context, value):
+            value.set_value(self.pan(context.get_time(), self._gate(context)))
+
+        def _v_r_now(self, context):
+            alpha = self._pan_cache.Eval(context)[0]
+            return self._v_r(self._read_q(context)[0], alpha, self._read_v_o(context)[0])
+
+        def _psi_dot_r_now(self, context):
+            psi_dot_s = self._pan_cache.Eval(context)[2]
+            return [self._psi_dot_r(self._read_q(context)[0], psi_dot_s)]
+
+        def _psi_dot_d_now(self, context):
+            return [self._psi_dot_d(self._read_q(context)[0])]
+
+        def _fault_now(self, context):
+            fault = self._read_q(context)[1] | self._read_v_o(context)[1]
+            return [0.0 * context.get_time() + float(fault)]
 
         def _update(self, context, discrete_state):
-            discrete_state.set_value(np.array(self._values(context)))
-
-        def _output(self, name, rows):
-            if self.params.period_s > 0:
-                def calc(context, output):
-                    output.SetFromVector(context.get_discrete_state_vector().CopyToVector()[rows])
-            elif name in ("alpha", "psi_bar_s", "psi_dot_s", "psi_bar_s_dot"):
-                k = ("alpha", "psi_bar_s", "psi_dot_s", "psi_bar_s_dot").index(name)
-
-                def calc(context, output):
-                    output.SetFromVector(np.array(self._time_only(context)[k:k + 1]))
-            elif name == "input_fault":
-                def calc(context, output):
-                    fault = self._read_inputs(context)[2]
-                    output.SetFromVector(np.array([0.0 * context.get_time() + float(fault)]))
-            else:
-                def calc(context, output):
-                    output.SetFromVector(np.array(self._values(context)[rows]))
-            return calc
+            (q, fault_q), (v_o, fault_v_o) = self._read_q(context), self._read_v_o(context)
+            pan = self.pan(context.get_time(), self._gate(context))
+            discrete_state.set_value(np.array(self._compute(pan, q, v_o, fault_q | fault_v_o)))
 
     return Impl
 

@@ -1,20 +1,21 @@
-"""omega.6 translational dynamics (paper eq. 1): equation-level values, the free handle
-under the eq. 15 spring-damper, the workspace wall, force saturation, linearisation and
-bad input, against hand-computed values."""
+"""omega.6 translational dynamics (paper eq. 1) stepped at 500 Hz by symplectic Euler:
+the step against hand-computed values, the free handle under the eq. 15 spring-damper,
+the workspace wall, force saturation, discrete-time linearisation and bad input."""
 
 import math
 
 import numpy as np
 import pytest
 from haptic_rig import connect_device_force
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Linearize, LogVectorOutput
 
 from systems.haptic_device import (FAULT_F_H, FAULT_M_HAND, FAULT_TAU, HapticDevice,
-                                   HapticDeviceParams)
+                                   HapticDeviceParams, wall_step_index)
 
 NAN = float("nan")
+T = 0.002  # default step [s]
 
 
 def _context(device, q=(0, 0, 0), q_dot=(0, 0, 0), tau=(0, 0, 0), f_h=(0, 0, 0), m_hand=None):
@@ -27,14 +28,23 @@ def _context(device, q=(0, 0, 0), q_dot=(0, 0, 0), tau=(0, 0, 0), f_h=(0, 0, 0),
     return context
 
 
+def _next(device, context):
+    """(q, q_dot) after one step from ``context``."""
+    x = device.EvalUniquePeriodicDiscreteUpdate(context).value()
+    return x[:3], x[3:]
+
+
 def _q_ddot(device, context):
-    return device.EvalTimeDerivatives(context).CopyToVector()[3:]
+    """The acceleration the step applies: (q_dot_{k+1} - q_dot_k) / T."""
+    q_dot = device.GetOutputPort("q_dot").Eval(context)
+    return (_next(device, context)[1] - q_dot) / device.params.period_s
 
 
 def _simulate(params, t_end, q0=(0, 0, 0), f_h=(0, 0, 0), K_f=0.0, B=0.0, tau=None,
-              period=5e-4):
+              period=T):
     """Device with tau = -K_f q - B q_dot (a MatrixGain on (q, q_dot), eq. 15 without the
-    haptic cue) or a constant tau; returns (times, q, tau_applied) logs."""
+    haptic cue) or a constant tau; returns (times, q, tau_applied) logs (period T: one
+    sample per step, log k = state k)."""
     builder = DiagramBuilder()
     device = builder.AddSystem(HapticDevice(params))
     connect_device_force(builder, device, tau, K_f, B)
@@ -44,8 +54,6 @@ def _simulate(params, t_end, q0=(0, 0, 0), f_h=(0, 0, 0), K_f=0.0, B=0.0, tau=No
     tau_log = LogVectorOutput(device.GetOutputPort("tau_applied"), builder, period)
     diagram = builder.Build()
     simulator = Simulator(diagram)
-    ApplySimulatorConfig(SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-6,
-                                         max_step_size=1e-3), simulator)
     context = simulator.get_mutable_context()
     device.set_handle_state(device.GetMyMutableContextFromRoot(context), q0)
     simulator.AdvanceTo(t_end)
@@ -64,10 +72,26 @@ def _simulate(params, t_end, q0=(0, 0, 0), f_h=(0, 0, 0), K_f=0.0, B=0.0, tau=No
     (dict(wall_stiffness_N_per_m=NAN), "wall_stiffness_N_per_m"),
     (dict(wall_damping_Ns_per_m=-1.0), "wall_damping_Ns_per_m"),
     (dict(tau_max_N=0.0), "tau_max_N"),
+    (dict(period_s=0.0), "period_s"),
+    (dict(period_s=0.01), "period_s"),  # T^2 k_w / M + 2 T (c_w + b) / M = 10.0 > 4
+    (dict(wall_stiffness_N_per_m=4.0e5), "period_s"),  # 5.33 + 0.67 > 4 at 2 ms
 ])
 def test_invalid_params_name_the_field(change, field):
     with pytest.raises(ValueError, match=f"haptic_device.{field}"):
         HapticDevice(HapticDeviceParams(**change))
+
+
+def test_wall_step_index_of_the_defaults():
+    # T^2 k_w / M + 2 T (c_w + b) / M = 4e-6 * 2e4 / 0.3 + 0.004 * 50.5 / 0.3
+    assert wall_step_index(HapticDeviceParams()) == pytest.approx(0.26667 + 0.67333, abs=1e-5)
+
+
+def test_discrete_at_the_haptic_clock_with_state_outputs():
+    device = HapticDevice()
+    assert device.num_continuous_states() == 0 and device.num_discrete_state_groups() == 1
+    assert device.GetUniquePeriodicDiscreteUpdateAttribute().period_sec() == T
+    slow = HapticDevice(HapticDeviceParams(period_s=0.001))
+    assert slow.GetUniquePeriodicDiscreteUpdateAttribute().period_sec() == 0.001
 
 
 def test_outputs_q_and_q_dot_have_no_direct_feedthrough():
@@ -83,7 +107,7 @@ def test_outputs_q_and_q_dot_have_no_direct_feedthrough():
 
 # -- eq. 1 inside the workspace ----------------------------------------------------------
 
-def test_acceleration_inside_workspace_is_M_inverse_of_forces():
+def test_step_inside_workspace_is_symplectic_euler_of_M_inverse_of_forces():
     params = HapticDeviceParams(mass_kg=[0.2, 0.25, 0.5], friction_Ns_per_m=0.5)
     device = HapticDevice(params)
     context = _context(device, q=(0.01, 0.02, -0.01), q_dot=(0.1, 0.0, -0.2),
@@ -92,8 +116,10 @@ def test_acceleration_inside_workspace_is_M_inverse_of_forces():
     expected = [(1.0 + 0.5 - 0.05) / 0.2, (-2.0 + 0.5) / 0.25, (3.0 + 0.5 + 0.1) / 0.5]
     np.testing.assert_allclose(_q_ddot(device, context), [7.25, -6.0, 7.2])
     np.testing.assert_allclose(_q_ddot(device, context), expected)
-    derivatives = device.EvalTimeDerivatives(context).CopyToVector()
-    np.testing.assert_allclose(derivatives[:3], [0.1, 0.0, -0.2])  # q_dot
+    # q_dot_{k+1} = q_dot_k + T q_ddot, then q_{k+1} = q_k + T q_dot_{k+1} (new velocity)
+    q_next, q_dot_next = _next(device, context)
+    np.testing.assert_allclose(q_dot_next, [0.1145, -0.012, -0.1856])
+    np.testing.assert_allclose(q_next, [0.010229, 0.019976, -0.0103712])
     # the hand mass adds to M: (M + m_hand) q_ddot = ...
     context = _context(device, q_dot=(0.1, 0.0, -0.2), tau=(1.0, -2.0, 3.0),
                        f_h=(0.5, 0.5, 0.5), m_hand=(0.8, 0.75, 0.5))
@@ -135,7 +161,7 @@ def test_wall_holds_a_20N_outward_push():
     assert d_max == pytest.approx(0.0133, abs=1e-4)
     assert r.max() <= R + d_max
     assert r.max() > R  # it did hit the wall
-    # at rest against the wall: k d = F -> 1 mm of penetration
+    # at rest against the wall: k d = F -> 1 mm of penetration (a fixed point of the step)
     np.testing.assert_allclose(q[-1], [R + F / k, 0, 0], atol=2e-5)
 
 
@@ -166,17 +192,38 @@ def test_tau_never_exceeds_the_limit_in_closed_loop():
 # -- the released handle under tau = -B q_dot - K_f q -------------------------------------
 
 def test_released_handle_returns_to_rest_with_the_predicted_damping_and_frequency():
-    params = HapticDeviceParams()  # M = 0.3 kg, b = 0.5 N s/m
+    params = HapticDeviceParams()  # M = 0.3 kg, b = 0.5 N s/m, T = 2 ms
     K_f, B = 100.0, 2.0
     M, b = params.mass_kg[0], params.friction_Ns_per_m
-    # hand-computed: omega_n = sqrt(K_f / M) = 18.257 rad/s,
+    # continuous eq. 1, hand-computed: omega_n = sqrt(K_f / M) = 18.257 rad/s,
     # zeta = (B + b) / (2 sqrt(K_f M)) = 2.5 / 10.954 = 0.2282
     omega_n = math.sqrt(K_f / M)
     zeta = (B + b) / (2 * math.sqrt(K_f * M))
     assert omega_n == pytest.approx(18.257, abs=1e-3)
     assert zeta == pytest.approx(0.2282, abs=1e-4)
     omega_d = omega_n * math.sqrt(1 - zeta * zeta)
-    times, q, _ = _simulate(params, 2.0, q0=(0.03, 0, 0), K_f=K_f, B=B, period=2e-4)
+    # The step on (q_x, q_dot_x) is x_{k+1} = Phi x_k, with c = (B + b) / M:
+    # Phi = [[1 - T^2 K_f / M, T (1 - T c)], [-T K_f / M, 1 - T c]]
+    Phi = np.array([[1 - T * T * K_f / M, T * (1 - T * (B + b) / M)],
+                    [-T * K_f / M, 1 - T * (B + b) / M]])
+    np.testing.assert_allclose(Phi, [[0.99866667, 0.00196667], [-0.66666667, 0.98333333]],
+                               atol=1e-8)
+    # its eigenvalues r exp(+-j theta): r^2 = det Phi = 1 - T c, 2 r cos(theta) = trace Phi
+    r = math.sqrt(np.linalg.det(Phi))
+    theta = math.acos(np.trace(Phi) / (2 * r))
+    assert r == pytest.approx(0.991632, abs=1e-6)
+    assert theta == pytest.approx(0.035695, abs=1e-6)
+    # as a continuous mode: zeta_T = 0.2292, omega_T = theta / T = 17.847 rad/s, within
+    # 0.5 % of the continuous zeta and omega_d (module docstring: within 1 %)
+    zeta_T = -math.log(r) / math.hypot(math.log(r), theta)
+    omega_T = theta / T
+    assert zeta_T == pytest.approx(0.2292, abs=1e-4) and omega_T == pytest.approx(17.847, abs=1e-3)
+    assert zeta_T == pytest.approx(zeta, rel=5e-3) and omega_T == pytest.approx(omega_d, rel=5e-3)
+    times, q, _ = _simulate(params, 2.0, q0=(0.03, 0, 0), K_f=K_f, B=B)
+    np.testing.assert_allclose(times, T * np.arange(len(times)), atol=1e-12)
+    # the simulated handle is that step, sample by sample
+    expected = [(np.linalg.matrix_power(Phi, k) @ [0.03, 0.0])[0] for k in range(len(times))]
+    np.testing.assert_allclose(q[:, 0], expected, atol=1e-12)
     x = q[:, 0]
     peaks = [i for i in range(1, len(x) - 1) if x[i] > x[i - 1] and x[i] >= x[i + 1]
              and x[i] > 1e-5]
@@ -184,38 +231,41 @@ def test_released_handle_returns_to_rest_with_the_predicted_damping_and_frequenc
     # logarithmic decrement of successive maxima: delta = 2 pi zeta / sqrt(1 - zeta^2)
     delta = np.log(x[peaks[0]] / x[peaks[3]]) / 3
     zeta_measured = delta / math.sqrt(4 * math.pi ** 2 + delta ** 2)
-    assert zeta_measured == pytest.approx(zeta, rel=1e-3)
-    period = (times[peaks[3]] - times[peaks[0]]) / 3
-    assert period == pytest.approx(2 * math.pi / omega_d, rel=1e-3)
-    # settled: the envelope 0.03 exp(-zeta omega_n t) is 7e-6 m at 2 s
+    assert zeta_measured == pytest.approx(zeta_T, rel=2e-3)
+    period = (times[peaks[3]] - times[peaks[0]]) / 3  # peaks on the 2 ms grid
+    assert period == pytest.approx(2 * math.pi / omega_T, rel=5e-3)
+    # settled: the envelope 0.03 r^k is 6e-6 m at 2 s (k = 1000)
     assert np.abs(q[-1]).max() < 1e-5
     assert np.abs(q[:, 1:]).max() == 0.0  # the other axes stay at rest
 
 
 # -- linearisation -----------------------------------------------------------------------
 
-def test_linearisation_at_rest_gives_the_expected_A_and_B():
+def test_linearisation_at_rest_gives_the_expected_discrete_A_and_B():
     params = HapticDeviceParams(mass_kg=[0.3, 0.4, 0.5], friction_Ns_per_m=0.6)
     device = HapticDevice(params)
-    M = np.diag(params.mass_kg)
-    A_expected = np.block([[np.zeros((3, 3)), np.eye(3)],
-                           [np.zeros((3, 3)), -params.friction_Ns_per_m * np.linalg.inv(M)]])
-    B_expected = np.vstack([np.zeros((3, 3)), np.linalg.inv(M)])
+    M_inv = np.linalg.inv(np.diag(params.mass_kg))
+    # x = (q, q_dot): q_dot+ = (I - T b M^-1) q_dot + T M^-1 u, q+ = q + T q_dot+
+    damped = np.eye(3) - T * params.friction_Ns_per_m * M_inv
+    A_expected = np.block([[np.eye(3), T * damped], [np.zeros((3, 3)), damped]])
+    B_expected = np.vstack([T * T * M_inv, T * M_inv])
     context = _context(device)
     for port in ("tau", "f_h"):
         linear = Linearize(device, context,
                            input_port_index=device.GetInputPort(port).get_index(),
                            output_port_index=device.GetOutputPort("q").get_index())
+        assert linear.time_period() == T
         np.testing.assert_allclose(linear.A(), A_expected, atol=1e-12)
         np.testing.assert_allclose(linear.B(), B_expected, atol=1e-12)
         np.testing.assert_allclose(linear.C(), np.hstack([np.eye(3), np.zeros((3, 3))]))
         np.testing.assert_allclose(linear.D(), np.zeros((3, 3)))
-    # with a hand mass on the handle the inertia is M + m_hand
+    np.testing.assert_allclose(np.diag(linear.A()[3:, 3:]), [0.996, 0.997, 0.9976])
+    # with a hand mass on the handle the inertia is M + m_hand = 1 kg per axis
     context = _context(device, m_hand=(0.7, 0.6, 0.5))
     linear = Linearize(device, context, input_port_index=device.GetInputPort("tau").get_index(),
                        output_port_index=device.GetOutputPort("q").get_index())
-    np.testing.assert_allclose(linear.B()[3:], np.eye(3), atol=1e-12)
-    np.testing.assert_allclose(linear.A()[3:, 3:], -0.6 * np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(linear.B()[3:], T * np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(linear.A()[3:, 3:], (1 - T * 0.6) * np.eye(3), atol=1e-12)
 
 
 # -- bad input ---------------------------------------------------------------------------
@@ -250,8 +300,9 @@ def test_nan_inputs_never_make_the_state_nan():
     device.set_handle_state(device.GetMyMutableContextFromRoot(context), (0.02, 0, 0),
                             (0.1, 0, 0))
     simulator.AdvanceTo(0.5)
-    state = device.GetMyContextFromRoot(context).get_continuous_state_vector().CopyToVector()
+    state = device.GetMyContextFromRoot(context).get_discrete_state_vector().CopyToVector()
     assert np.all(np.isfinite(state))
-    # with both inputs zeroed only friction acts: q_dot decays as exp(-b t / M)
-    assert state[3] == pytest.approx(0.1 * math.exp(-0.5 * 0.5 / 0.3), rel=1e-3)
+    # with both inputs zeroed only friction acts: 250 steps of q_dot *= 1 - T b / M
+    # (0.1 * 0.9966667^250 = 0.043399; the continuous exp(-b t / M) gives 0.043460)
+    assert state[3] == pytest.approx(0.043399, rel=1e-4)
     assert np.all(fault_log.FindLog(context).data() == FAULT_TAU + FAULT_F_H)

@@ -186,7 +186,7 @@ def test_non_finite_inputs_fall_back_and_are_reported():
     np.testing.assert_allclose(out["tau"], -K_F * q)
 
 
-def test_continuous_mode_is_direct_feedthrough_and_sampled_mode_holds():
+def test_feedthrough_mode_is_stateless_and_sampled_mode_holds():
     system, _ = _feedback()
     assert system.HasAnyDirectFeedthrough() and system.num_discrete_state_groups() == 0
     params = HapticFeedbackParams(period_s=0.001)
@@ -197,6 +197,19 @@ def test_continuous_mode_is_direct_feedthrough_and_sampled_mode_holds():
     system.GetInputPort("q").FixValue(context, [0.05, 0.0, 0.0])  # moves within the period
     expected = -B * 0.1 - (K_F + K) * 0.02
     assert system.GetOutputPort("tau").Eval(context)[0] == pytest.approx(expected)  # held
+
+
+def test_every_port_is_served_from_one_computation_per_input_change():
+    system, context = _feedback(q=(0.02, 0.0, 0.0), q_dot=(0.1, 0.0, 0.0))
+    compute, calls = system._compute, []
+    system._compute = lambda c: calls.append(c.get_time()) or compute(c)
+    outputs = [system.GetOutputPort(name).Eval(context).copy() for name in ("tau", "q_tilde", "input_fault")]
+    assert len(calls) == 1
+    assert outputs[0][0] == pytest.approx(-B * 0.1 - (K_F + K) * 0.02)
+    system.GetInputPort("q").FixValue(context, [0.03, 0.0, 0.0])  # a new step's handle
+    assert system.GetOutputPort("tau").Eval(context)[0] == pytest.approx(-B * 0.1 - (K_F + K) * 0.03)
+    system.GetOutputPort("q_tilde").Eval(context)
+    assert len(calls) == 2
 
 
 @pytest.mark.parametrize("changes,field", [({"B": [1.0, 2.0]}, "B"), ({"K": [1.0, -1.0, 0.0]}, "K"),
@@ -224,7 +237,7 @@ def _linearise(system, context, port):
                      output_port_index=system.GetOutputPort("tau").get_index())
 
 
-def test_linearisable_continuous():
+def test_linearisable_feedthrough():
     alpha = 0.6
     system, context = _feedback(q=(0.01, 0.0, 0.0), alpha=alpha)
     np.testing.assert_allclose(_linearise(system, context, "q").D(), -(K_F + K) * np.eye(3))

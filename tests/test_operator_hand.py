@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 from haptic_rig import connect_device_force
-from pydrake.systems.analysis import ApplySimulatorConfig, Simulator, SimulatorConfig
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Linearize, LogVectorOutput
 
@@ -43,8 +43,6 @@ def _closed_loop(script, hand_params=None, device_params=None, tau=None, K_f=0.0
 
 def _run(diagram, t_end):
     simulator = Simulator(diagram)
-    ApplySimulatorConfig(SimulatorConfig(integration_scheme="runge_kutta3", accuracy=1e-6,
-                                         max_step_size=1e-3), simulator)
     simulator.AdvanceTo(t_end)
     return simulator.get_context()
 
@@ -199,9 +197,14 @@ def test_linearised_closed_loop_has_the_hand_in_it():
     device.set_handle_state(device.GetMyMutableContextFromRoot(context), q_int)
     linear = Linearize(diagram, context, equilibrium_check_tolerance=1e-12)
     mass = np.array(device_params.mass_kg) + np.array(hand_params.mass_kg)  # 1.3, 1.0, 2.0
-    A_expected = np.block([
-        [np.zeros((3, 3)), np.eye(3)],
-        [-np.diag(np.array(hand_params.stiffness_N_per_m) / mass),
-         -np.diag((np.array(hand_params.damping_Ns_per_m) + 0.5) / mass)]])
-    np.testing.assert_allclose(A_expected[3:, :3], -np.diag([300 / 1.3, 500.0, 100.0]))
+    stiffness = np.diag(np.array(hand_params.stiffness_N_per_m) / mass)  # K_h / (M + m_h)
+    damping = np.diag((np.array(hand_params.damping_Ns_per_m) + 0.5) / mass)  # (B_h + b) / (M + m_h)
+    np.testing.assert_allclose(stiffness, np.diag([300 / 1.3, 500.0, 100.0]))
+    # the device's step (symplectic Euler, T = 2 ms) closed through the hand:
+    # q_dot+ = q_dot - T (stiffness (q - q_int) + damping q_dot), q+ = q + T q_dot+
+    T = device_params.period_s
+    A_expected = np.block([[np.eye(3) - T * T * stiffness, T * (np.eye(3) - T * damping)],
+                           [-T * stiffness, np.eye(3) - T * damping]])
+    np.testing.assert_allclose(A_expected[3:, :3], -np.diag([0.461538, 1.0, 0.2]), atol=1e-6)
+    assert linear.time_period() == T
     np.testing.assert_allclose(linear.A(), A_expected, atol=1e-9)

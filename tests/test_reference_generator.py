@@ -235,6 +235,22 @@ def test_direct_feedthrough_only_where_the_equations_need_it():
     assert system.GetOutputPort("psi_dot_s").Eval(context)[0] == pytest.approx(0.5 * math.sin(2.0))
 
 
+def test_pan_terms_are_computed_once_per_time_for_every_port():
+    system = ReferenceGenerator(ReferenceGeneratorParams(A_prime=0.9, phi_omega=-0.1))
+    context = system.CreateDefaultContext()
+    system.GetInputPort("q").FixValue(context, [0.03, 0.01, 0.0])
+    pan, calls = system.pan, []
+    system.pan = lambda t, gate=1.0: calls.append(t) or pan(t, gate)
+    for t in (1.0, 1.002):
+        context.SetTime(t)
+        values = {name: system.GetOutputPort(name).Eval(context).copy() for name in OUTPUTS}
+        expected = _evaluate(ReferenceGeneratorParams(A_prime=0.9, phi_omega=-0.1),
+                             q=(0.03, 0.01, 0.0), t=t)
+        for name in OUTPUTS:
+            np.testing.assert_allclose(values[name], expected[name])
+    assert calls == [1.0, 1.002]
+
+
 def test_sampled_mode_holds_the_last_sample_and_has_no_feedthrough():
     params = ReferenceGeneratorParams(period_s=0.002, A_prime=0.9, phi_omega=-0.1)
     system = ReferenceGenerator(params)

@@ -3,6 +3,9 @@ hand on the omega.6 handle (eq. 1), the reference generator mapping the handle t
 UAV's reference (eqs. 2-8) and the haptic feedback the device renders (eqs. 15-18).
 The generator's v_o input stays unconnected (zero): the obstacle velocity of eq. 7 is
 added downstream (``uavdiagram.obstacles``), so that its output is the operator's v_d.
+The device is the only state of the chain, stepped at its period (500 Hz, the IMU and
+tracker clock); hand, generator and feedback are evaluated once per step from the
+device's state, so the chain adds no continuous state and no delay.
 
     hand_script --> OperatorHand --f_h--> HapticDevice --q, q_dot--> ReferenceGenerator --> v_d, psi_dot_r
                          ^                     ^   |                        | alpha, psi_bar_s_dot
