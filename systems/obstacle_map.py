@@ -158,32 +158,68 @@ class ObstacleMapParams:
             raise ValueError(f"obstacle_map.n_v_std_mps must be 3 finite numbers >= 0, got {std!r}")
 
 
-def cell_of(P: np.ndarray, n_azimuth: int, n_zenith: int) -> np.ndarray:
+def distance(P: np.ndarray) -> np.ndarray:
+    """|p| from O_H of points P (N, 3): sqrt((x^2 + y^2) + z^2), the summation order of
+    ``np.linalg.norm(P, axis=1)`` (the same bits) without its per-row reduction."""
+    x, y, z = P[:, 0], P[:, 1], P[:, 2]
+    return np.sqrt(x * x + y * y + z * z)
+
+
+def azimuth_column(P: np.ndarray, n_azimuth: int) -> np.ndarray:
+    """Azimuth cell index i_azimuth of points P (N, 3) in H (Sec. V): atan2(y, x) in
+    [-180, 180) deg cut into ``n_azimuth`` equal cells from -180 deg."""
+    azimuth = np.arctan2(P[:, 1], P[:, 0])
+    return np.floor((azimuth + np.pi) / (2 * np.pi) * n_azimuth).astype(int) % n_azimuth
+
+
+def cell_of(P: np.ndarray, n_azimuth: int, n_zenith: int,
+            r: np.ndarray | None = None) -> np.ndarray:
     """Cell index i_zenith n_azimuth + i_azimuth of points P (N, 3) in H (Sec. V).
 
-    Azimuth atan2(y, x) in [-180, 180) deg is cut into ``n_azimuth`` equal cells from
-    -180 deg; zenith distance arccos(-z / |p|) in [0, 180] deg into ``n_zenith`` from
-    0 (up). A point at O_H counts as horizontal.
+    Azimuth as in :func:`azimuth_column`; zenith distance arccos(-z / |p|) in [0, 180]
+    deg is cut into ``n_zenith`` equal cells from 0 (up). A point at O_H counts as
+    horizontal. ``r``: the points' |p| (:func:`distance`) when already known.
     """
     P = np.asarray(P, dtype=float).reshape(-1, 3)
-    azimuth = np.arctan2(P[:, 1], P[:, 0])
-    r = np.linalg.norm(P, axis=1)
+    r = distance(P) if r is None else r
     cos_zenith = np.divide(-P[:, 2], r, out=np.zeros_like(r), where=r > 0)
     zenith = np.arccos(np.clip(cos_zenith, -1.0, 1.0))
-    i_az = np.floor((azimuth + np.pi) / (2 * np.pi) * n_azimuth).astype(int) % n_azimuth
     i_zen = np.minimum(np.floor(zenith / np.pi * n_zenith).astype(int), n_zenith - 1)
-    return i_zen * n_azimuth + i_az
+    return i_zen * n_azimuth + azimuth_column(P, n_azimuth)
 
 
-def rank_in_cell(P: np.ndarray, n_azimuth: int, n_zenith: int):
-    """(cell, rank) of points P (N, 3) in H: rank 0 for the nearest to O_H of its cell,
-    1 for the next, and so on."""
-    cells = cell_of(P, n_azimuth, n_zenith)
-    order = np.lexsort((np.linalg.norm(P, axis=1), cells))
-    starts = np.r_[0, np.flatnonzero(np.diff(cells[order])) + 1]
+def _run_starts(keys: np.ndarray) -> np.ndarray:
+    """Indices where a run of equal values begins in ``keys`` (sorted)."""
+    new = np.empty(len(keys), dtype=bool)
+    new[:1] = True
+    np.not_equal(keys[1:], keys[:-1], out=new[1:])
+    return np.flatnonzero(new)
+
+
+def rank_in_cell(cells: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Rank of points in their cell (``cells``, from :func:`cell_of`) by distance ``r``
+    from O_H: 0 for the nearest, 1 for the next, and so on; equal distances by index."""
+    order = np.lexsort((r, cells))
+    starts = _run_starts(cells[order])
     rank = np.empty(len(cells), dtype=int)
-    rank[order] = np.arange(len(cells)) - np.repeat(starts, np.diff(np.r_[starts, len(cells)]))
-    return cells, rank
+    rank[order] = np.arange(len(cells)) - np.repeat(starts, np.diff(starts, append=len(cells)))
+    return rank
+
+
+def nearest_in_cell(cells: np.ndarray, r: np.ndarray):
+    """(occupied, index): the cells holding points (``cells``, from :func:`cell_of`) and the
+    index of each one's nearest point to O_H (least ``r``, the first of equals): rank 0
+    of :func:`rank_in_cell`, what the map keeps of a cell (Sec. V)."""
+    if not len(cells):
+        return np.empty(0, dtype=int), np.empty(0, dtype=int)
+    # small unsigned keys: numpy's stable sort is then a radix sort; index order is kept
+    order = np.argsort(cells.astype(np.min_scalar_type(cells.max())), kind="stable")
+    sorted_cells, sorted_r = cells[order], r[order]
+    starts = _run_starts(sorted_cells)
+    r_min = np.minimum.reduceat(sorted_r, starts)
+    hits = np.flatnonzero(sorted_r == np.repeat(r_min, np.diff(starts, append=len(cells))))
+    first = hits[_run_starts(sorted_cells[hits])]
+    return sorted_cells[first], order[first]
 
 
 def eq14_step(P: np.ndarray, v_next, v_prev, psi_dot_next, psi_dot_prev, dT,
@@ -251,7 +287,9 @@ class ObstacleMap(LeafSystem):
     * ``cell_nearest`` (5 M, M = n_azimuth n_zenith cells): per cell, the row of its
       nearest valid particle in the ``particles`` layout (x, y, z, age, valid; valid = 0
       and NaN for an empty cell): the map reduced to what matters for avoidance and
-      display (324 rows instead of the 4096-slot pool);
+      display (324 rows instead of the 4096-slot pool). Both updates end by storing each
+      cell's nearest slot in the state, from which this output, ``obstacle_points`` and
+      ``closest`` are served;
     * ``obstacle_points`` (4 M): the same per-cell nearest particles as (x, y, z [m, H],
       valid) rows, the layout of ``ObstacleSectors``' ``points``, so that a consumer of
       sector points (the obstacle avoidance) can take the map instead.
@@ -280,6 +318,8 @@ class ObstacleMap(LeafSystem):
         empty = np.zeros((params.capacity, len(PARTICLE_FIELDS)))
         self._pool = self.DeclareDiscreteState(BasicVector(empty.ravel()))
         self._memory = self.DeclareDiscreteState(5)
+        self.n_cells = params.n_azimuth * params.n_zenith
+        self._nearest = self.DeclareDiscreteState(BasicVector(np.full(self.n_cells, -1.0)))
         self.DeclarePeriodicDiscreteUpdateEvent(params.update_period_s, 0.0, self._time_update)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._measurement)
         tickets = {self.xd_ticket(), self.time_ticket()}
@@ -291,7 +331,6 @@ class ObstacleMap(LeafSystem):
                                      prerequisites_of_calc={self.xd_ticket()})
         self.DeclareVectorOutputPort("n_particles", 1, self._calc_count,
                                      prerequisites_of_calc={self.xd_ticket()})
-        self.n_cells = params.n_azimuth * params.n_zenith
         self.DeclareVectorOutputPort("cell_nearest", len(PARTICLE_FIELDS) * self.n_cells,
                                      self._calc_cell_nearest, prerequisites_of_calc=tickets)
         self.DeclareVectorOutputPort("obstacle_points", 4 * self.n_cells, self._calc_points,
@@ -305,11 +344,24 @@ class ObstacleMap(LeafSystem):
     def _context_pool(self, context) -> np.ndarray:
         return self._pool_rows(context.get_discrete_state(int(self._pool)).value())
 
+    def _context_nearest(self, context) -> np.ndarray:
+        """(M,) slot of each cell's nearest valid particle, -1 for an empty cell."""
+        return context.get_discrete_state(int(self._nearest)).value().astype(int)
+
+    def _store_nearest(self, discrete_state, slots: np.ndarray, cells: np.ndarray, r: np.ndarray):
+        """Keeps each cell's nearest valid particle in the state, from all the valid
+        ``slots`` with their ``cells`` and distances ``r``: both updates end with it, so
+        the per-cell outputs are served from the state."""
+        occupied, index = nearest_in_cell(cells, r)
+        nearest = discrete_state.get_mutable_value(int(self._nearest))
+        nearest[:] = -1.0
+        nearest[occupied] = slots[index]
+
     # --- measurement step --------------------------------------------------------------
     def _measurement(self, context, discrete_state):
         P_meas, valid = unpack_points(self._points.Eval(context))
         P_meas = P_meas[valid]
-        P_meas = P_meas[np.linalg.norm(P_meas, axis=1) <= self.params.max_range_m]
+        P_meas = P_meas[distance(P_meas) <= self.params.max_range_m]
         if not len(P_meas):
             return
         p = self.params
@@ -318,52 +370,92 @@ class ObstacleMap(LeafSystem):
         new = np.repeat(P_meas, p.particles_per_point, axis=0)
         if p.spread_m > 0:
             new = new + p.spread_m * rng.standard_normal(new.shape)
+        new_r = distance(new)
+        new_cells = cell_of(new, p.n_azimuth, p.n_zenith, new_r)
         pool = self._pool_rows(discrete_state.get_mutable_value(int(self._pool)))
-        overwritten = self._overwritten(pool, new)
+        cells, r = self._slot_cells(pool)
+        overwritten = self._overwritten(cells, r, new_cells, new_r)
         if self.view is not None:
             phi, theta = self._frame_attitude.Eval(context)
             overwritten = overwritten[self.view.contains(pool[overwritten, _X], phi, theta)]
         pool[overwritten, _VALID] = 0.0
-        slots = self._free_slots(pool, len(new))
+        slots = self._free_slots(pool, len(new), cells, r)
         pool[slots, _X] = new
         pool[slots, _BIRTH] = context.get_time()
         pool[slots, _VALID] = 1.0
+        cells[slots], r[slots] = new_cells, new_r
+        used = np.flatnonzero(pool[:, _VALID] > 0.5)
+        self._store_nearest(discrete_state, used, cells[used], r[used])
 
-    def _overwritten(self, pool: np.ndarray, P_meas: np.ndarray) -> np.ndarray:
-        """Slots a measurement replaces: the particles of the cells its new particles
-        ``P_meas`` fall in (a spread copy landing in a neighbouring cell measures it too,
-        else copies would pile up there frame after frame), except those the camera cannot
-        see any more — nearer than ``min_observable_range_m`` and nearer than every new
-        particle of their cell (the depth sensor's blind zone)."""
-        p = self.params
-        measured_cells = cell_of(P_meas, p.n_azimuth, p.n_zenith)
-        cells, inverse = np.unique(measured_cells, return_inverse=True)
-        nearest = np.full(len(cells), np.inf)
-        np.minimum.at(nearest, inverse, np.linalg.norm(P_meas, axis=1))
-        pool_cells = cell_of(pool[:, _X], p.n_azimuth, p.n_zenith)
-        candidates = np.flatnonzero((pool[:, _VALID] > 0.5) & np.isin(pool_cells, cells))
-        d = np.linalg.norm(pool[candidates, _X], axis=1)
-        blind = (d < p.min_observable_range_m) & (d < nearest[np.searchsorted(cells, pool_cells[candidates])])
+    def _slot_cells(self, pool: np.ndarray):
+        """(cells, r): the cell and distance |p| of every slot's particle; cell -1 for an
+        empty slot."""
+        r = distance(pool[:, _X])
+        cells = cell_of(pool[:, _X], self.params.n_azimuth, self.params.n_zenith, r)
+        return np.where(pool[:, _VALID] > 0.5, cells, -1), r
+
+    def _overwritten(self, cells: np.ndarray, r: np.ndarray, new_cells: np.ndarray,
+                     new_r: np.ndarray) -> np.ndarray:
+        """Slots a measurement replaces, given each slot's cell and distance (``cells``,
+        ``r``, :meth:`_slot_cells`) and those of the new particles: the particles of the
+        cells the new particles fall in (a spread copy landing in a neighbouring cell
+        measures it too, else copies would pile up there frame after frame), except those
+        the camera cannot see any more — nearer than ``min_observable_range_m`` and nearer
+        than every new particle of their cell (the depth sensor's blind zone)."""
+        measured, index = nearest_in_cell(new_cells, new_r)
+        nearest_new = np.full(self.n_cells, np.inf)  # per cell; inf: not measured
+        nearest_new[measured] = new_r[index]
+        candidates = np.flatnonzero((cells >= 0) & (nearest_new[cells] < np.inf))
+        d = r[candidates]
+        blind = (d < self.params.min_observable_range_m) & (d < nearest_new[cells[candidates]])
         return candidates[~blind]
 
-    def _free_slots(self, pool: np.ndarray, count: int) -> np.ndarray:
+    def _free_slots(self, pool: np.ndarray, count: int, cells: np.ndarray,
+                    r: np.ndarray) -> np.ndarray:
         """``count`` slot indices: empty ones first; then, oldest first, the particles
         beyond the ``particles_per_point`` nearest of their cell (what the map keeps of a
-        cell, e.g. for ``cell_nearest``, is its nearest surface); then the oldest."""
+        cell, e.g. for ``cell_nearest``, is its nearest surface); then the oldest.
+        ``cells``, ``r``: each slot's cell and distance (:meth:`_slot_cells`)."""
         valid = pool[:, _VALID] > 0.5
         free = np.flatnonzero(~valid)
         if len(free) >= count:
             return free[:count]
         used = np.flatnonzero(valid)
-        _, rank = rank_in_cell(pool[used, _X], self.params.n_azimuth, self.params.n_zenith)
-        redundant = rank >= self.params.particles_per_point
+        redundant = rank_in_cell(cells[used], r[used]) >= self.params.particles_per_point
         victims = used[np.lexsort((pool[used, _BIRTH], ~redundant))][:count - len(free)]
         return np.concatenate([free, victims])
 
     # --- time update (eq. 14) ----------------------------------------------------------
     def _time_update(self, context, discrete_state):
+        """Eq. 14 for every valid particle, then expiry (age, range). Computed over the
+        slots up to the last valid one (the noise is drawn for them anyway; the valid
+        ones fill nearly all of them), the empty slots' results being discarded."""
         p = self.params
         t, dT = context.get_time(), p.update_period_s
+        v_next, v_prev, psi_dot_next, psi_dot_prev = self._velocity_samples(context, discrete_state)
+        pool = self._pool_rows(discrete_state.get_mutable_value(int(self._pool)))
+        live = np.flatnonzero(pool[:, _VALID] > 0.5)
+        if not len(live):
+            return  # nothing to move, and the stored per-cell nearest is empty already
+        rows = pool[:live[-1] + 1]
+        valid = rows[:, _VALID] > 0.5
+        n_v, n_psi = self._noise(int(round(t / dT)), len(rows))
+        fraction = np.clip((t - rows[:, _BIRTH]) / dT, 0.0, 1.0)
+        P = eq14_step(rows[:, _X], v_next, v_prev, psi_dot_next, psi_dot_prev, dT,
+                      n_v, n_psi, fraction, p.frame_consistent_u)
+        np.copyto(rows[:, _X], P, where=valid[:, None])
+        r = distance(P)
+        max_age = np.where(r < p.min_observable_range_m, p.blind_max_age_s, p.max_age_s)
+        expired = valid & ((t - rows[:, _BIRTH] > max_age) | (r > p.max_range_m))
+        rows[expired, _VALID] = 0.0
+        kept = np.flatnonzero(valid & ~expired)
+        cells = cell_of(P, p.n_azimuth, p.n_zenith, r)
+        self._store_nearest(discrete_state, kept, cells[kept], r[kept])
+
+    def _velocity_samples(self, context, discrete_state):
+        """(^H v^{k+1}, ^H v^k, psi_dot^{k+1}, psi_dot^k) of eq. 14: the inputs (a
+        non-finite one replaced by the last finite sample) and the memory's previous
+        samples (the current ones at the first update); the memory takes the new ones."""
         memory = discrete_state.get_mutable_value(int(self._memory))
         v_next = np.asarray(self._v.Eval(context), dtype=float)
         psi_dot_next = float(self._psi_dot.Eval(context)[0])
@@ -376,30 +468,18 @@ class ObstacleMap(LeafSystem):
         else:
             v_prev, psi_dot_prev = v_next, psi_dot_next
         memory[_V_PREV], memory[_PSI_DOT_PREV], memory[_HAS_PREV] = v_next, psi_dot_next, 1.0
-
-        pool = self._pool_rows(discrete_state.get_mutable_value(int(self._pool)))
-        live = np.flatnonzero(pool[:, _VALID] > 0.5)
-        if not len(live):
-            return
-        n_v, n_psi = self._noise(int(round(t / dT)), live[-1] + 1)
-        fraction = np.clip((t - pool[live, _BIRTH]) / dT, 0.0, 1.0)
-        pool[live, _X] = eq14_step(pool[live, _X], v_next, v_prev, psi_dot_next, psi_dot_prev,
-                                   dT, n_v[live], n_psi[live], fraction, p.frame_consistent_u)
-        distance = np.linalg.norm(pool[live, _X], axis=1)
-        max_age = np.where(distance < p.min_observable_range_m, p.blind_max_age_s, p.max_age_s)
-        expired = (t - pool[live, _BIRTH] > max_age) | (distance > p.max_range_m)
-        pool[live[expired], _VALID] = 0.0
+        return v_next, v_prev, psi_dot_next, psi_dot_prev
 
     def _noise(self, step: int, slots: int):
         """n_v (slots, 3), n_psi (slots,) of time-update step ``step`` for the first
-        ``slots`` slots, one sample per slot. Slot i always gets draws 4i..4i+3 of the
-        step's stream, however many slots are drawn."""
+        ``slots`` slots, one sample per slot (eq. 14). Slot i always gets draws 4i..4i+3
+        of the step's stream, however many slots are drawn."""
         p = self.params
-        std_v = np.asarray(p.n_v_std_mps, dtype=float)
-        if not (std_v.any() or p.n_psi_std_radps):
+        std = np.array([*p.n_v_std_mps, p.n_psi_std_radps], dtype=float)
+        if not std.any():
             return np.zeros((slots, 3)), np.zeros(slots)
-        draws = np.random.default_rng([p.seed, 0, step]).standard_normal((slots, 4))
-        return draws[:, :3] * std_v, draws[:, 3] * p.n_psi_std_radps
+        noise = np.random.default_rng([p.seed, 0, step]).standard_normal((slots, 4)) * std
+        return noise[:, :3], noise[:, 3]
 
     # --- outputs -----------------------------------------------------------------------
     def _calc_particles(self, context, output):
@@ -412,35 +492,34 @@ class ObstacleMap(LeafSystem):
         output.SetFromVector(rows.ravel())
 
     def _calc_closest(self, context, output):
-        pool = self._context_pool(context)
-        P = pool[pool[:, _VALID] > 0.5, _X]
+        """The nearest valid particle is the nearest of the cells' nearest; taken in slot
+        order, so that of equally near ones the first slot wins, as over the whole pool."""
+        slots = np.sort(self._context_nearest(context))
+        P = self._context_pool(context)[slots[slots >= 0], _X]
         if not len(P):
             output.SetFromVector([np.nan, np.nan, np.nan, np.inf])
             return
-        d = np.linalg.norm(P, axis=1)
+        d = distance(P)
         i = int(np.argmin(d))
         output.SetFromVector(np.append(P[i], d[i]))
 
     def _calc_coverage(self, context, output):
         pool = self._context_pool(context)
-        P = pool[pool[:, _VALID] > 0.5, _X]
+        P = np.take(pool, np.flatnonzero(pool[:, _VALID] > 0.5), axis=0)[:, _X]
         elevation = np.degrees(np.arctan2(-P[:, 2], np.hypot(P[:, 0], P[:, 1])))
-        P = P[np.abs(elevation) <= self.params.coverage_band_deg]
-        columns = np.unique(cell_of(P, self.params.n_azimuth, self.params.n_zenith)
-                            % self.params.n_azimuth)
-        output.SetFromVector([len(columns) * 360.0 / self.params.n_azimuth])
+        n_azimuth = self.params.n_azimuth
+        columns = azimuth_column(P[np.abs(elevation) <= self.params.coverage_band_deg], n_azimuth)
+        covered = np.count_nonzero(np.bincount(columns, minlength=n_azimuth))
+        output.SetFromVector([covered * 360.0 / n_azimuth])
 
     def _nearest_per_cell(self, context) -> np.ndarray:
         """(M, 5) pool rows (x, y, z, birth, valid) of each cell's nearest valid
-        particle; empty cells: NaN and valid = 0."""
-        pool = self._context_pool(context)
-        live = pool[pool[:, _VALID] > 0.5]
+        particle (kept in the state by the updates); empty cells: NaN and valid = 0."""
+        slots = self._context_nearest(context)
         rows = np.full((self.n_cells, len(PARTICLE_FIELDS)), np.nan)
         rows[:, _VALID] = 0.0
-        if len(live):
-            cells, rank = rank_in_cell(live[:, _X], self.params.n_azimuth, self.params.n_zenith)
-            nearest = rank == 0
-            rows[cells[nearest]] = live[nearest]
+        occupied = slots >= 0
+        rows[occupied] = self._context_pool(context)[slots[occupied]]
         return rows
 
     def _calc_cell_nearest(self, context, output):

@@ -6,7 +6,8 @@ import pytest
 from pydrake.systems.analysis import Simulator
 
 from systems import frames as F
-from systems.obstacle_map import (ObstacleMap, ObstacleMapParams, cell_of, eq14_step,
+from systems.obstacle_map import (ObstacleMap, ObstacleMapParams, azimuth_column, cell_of,
+                                  distance, eq14_step, nearest_in_cell, rank_in_cell,
                                   unpack_particles)
 
 N_POINTS = 48
@@ -107,6 +108,40 @@ def test_cells_over_azimuth_and_zenith_distance():
     up, down = [0.0, 0.0, -1.0], [0.0, 0.0, 1.0]
     cells = cell_of(np.array([ahead, right, up, down, [1.0, -0.01, 0.0]]), 36, 9)
     assert cells.tolist() == [4 * 36 + 18, 4 * 36 + 27, 0 * 36 + 18, 8 * 36 + 18, 4 * 36 + 17]
+
+
+def test_azimuth_column_is_the_azimuth_part_of_the_cell():
+    P = np.random.default_rng(0).normal(size=(500, 3))
+    np.testing.assert_array_equal(azimuth_column(P, 36), cell_of(P, 36, 9) % 36)
+    assert azimuth_column(np.array([[-2.0, -1e-9, 0.0], [-2.0, 0.0, 0.0]]), 36).tolist() == [0, 0]
+
+
+def test_distance_has_the_bits_of_numpy_norm():
+    """The map's |p| must not change a single bit of what np.linalg.norm gives (cells,
+    expiry and the nearest particles depend on it), also on strided rows of the pool."""
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 7, 4096):
+        rows = rng.normal(size=(n, 5)) * rng.uniform(1e-3, 5.0, size=(n, 1))
+        np.testing.assert_array_equal(distance(rows[:, :3]), np.linalg.norm(rows[:, :3], axis=1))
+
+
+def test_nearest_in_cell_is_rank_zero_with_ties_to_the_first():
+    """Per occupied cell the index of its least r, of equal ones the first: rank 0 of
+    rank_in_cell, which ranks by r and then index."""
+    rng = np.random.default_rng(2)
+    cells = rng.integers(0, 40, size=600)
+    r = rng.integers(1, 6, size=600) * 0.5  # many equal distances within a cell
+    occupied, index = nearest_in_cell(cells, r)
+    expected = {c: np.flatnonzero(cells == c)[np.argmin(r[cells == c])] for c in np.unique(cells)}
+    assert dict(zip(occupied.tolist(), index.tolist())) == expected
+    rank = rank_in_cell(cells, r)
+    assert sorted(index.tolist()) == np.flatnonzero(rank == 0).tolist()
+    for c in np.unique(cells):
+        members = np.flatnonzero(cells == c)
+        order = members[np.lexsort((members, r[members]))]
+        np.testing.assert_array_equal(rank[order], np.arange(len(members)))
+    empty = nearest_in_cell(np.empty(0, dtype=int), np.empty(0))
+    assert [len(a) for a in empty] == [0, 0]
 
 
 # --- eq. 14 by hand -----------------------------------------------------------------------
@@ -282,6 +317,39 @@ def test_cell_nearest_keeps_the_nearest_particle_of_each_cell():
     P4, valid4 = unpack_points(rig.output("obstacle_points"))
     np.testing.assert_array_equal(valid4, valid)
     np.testing.assert_array_equal(P4[valid4], P[valid])
+
+
+def test_per_cell_outputs_follow_the_particles_through_both_updates():
+    """``cell_nearest`` and ``closest`` are kept in the state by the time update and the
+    measurement: through motion with noise (eq. 14), expiry and a full pool they equal
+    each cell's nearest, and the overall nearest, found in ``particles``."""
+    rig = MapRig(ObstacleMapParams(capacity=480, max_age_s=0.3, blind_max_age_s=0.3, seed=4))
+    rig.set(v=[0.4, 0.1, 0.0], psi_dot=0.5)
+
+    def check():
+        P, _ = rig.particles()
+        d = np.linalg.norm(P, axis=1)
+        cells = cell_of(P, 36, 9)
+        expected = np.full((36 * 9, 3), np.nan)
+        for cell in np.unique(cells):
+            members = np.flatnonzero(cells == cell)
+            expected[cell] = P[members[np.argmin(d[members])]]
+        np.testing.assert_array_equal(unpack_particles(rig.output("cell_nearest"))[0], expected)
+        i = np.argmin(d)
+        np.testing.assert_array_equal(rig.output("closest"), [*P[i], d[i]])
+
+    rng = np.random.default_rng(5)
+    for _ in range(8):  # full frames in random directions: the pool is full from the second
+        directions = rng.normal(size=(N_POINTS, 3))
+        directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+        rig.measure_once(*(directions * rng.uniform(0.5, 3.5, (N_POINTS, 1))))
+        check()
+        rig.advance(rig.context.get_time() + 0.05)
+        check()
+    rig.advance(rig.context.get_time() + 0.5)  # all expired
+    assert rig.output("n_particles")[0] == 0
+    assert not unpack_particles(rig.output("cell_nearest"))[2].any()
+    assert rig.output("closest")[3] == np.inf
 
 
 def test_points_of_one_frame_in_the_same_cell_all_stay():
