@@ -13,6 +13,13 @@ fourcc: 'mp4v' (MPEG-4 Part 2) by default. The opencv-python wheels ship FFmpeg 
 an H.264 encoder, so 'avc1' fails to open there; a tuple of codes is tried in order
 (e.g. ``("avc1", "mp4v")`` where an H.264 build may be present).
 
+Encoding runs on a background thread (OpenCV releases the GIL while it converts and
+encodes, about 6 ms per 600 x 400 frame), so the simulation does not wait for it: each
+publish copies the frame into a bounded queue (the simulation waits only when the
+encoder falls ``QUEUE_FRAMES`` frames behind) and the thread writes the frames in order.
+An error of the thread (a snapshot that cannot be written) is raised by the next
+publish or by :meth:`close`.
+
 Call :meth:`VideoWriter.close` after the simulation to finalise the file. A finaliser
 closes it too when the system is garbage-collected or, at the latest, when the
 interpreter exits (a system inside a Diagram usually lives until then). The file and the snapshots are side
@@ -21,6 +28,8 @@ appending to the same, already open, file, and snapshots are taken once.
 """
 
 import os
+import queue
+import threading
 import weakref
 
 import cv2
@@ -31,13 +40,44 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 
+#: frames the encoding thread may fall behind before a publish waits for it
+QUEUE_FRAMES = 8
+
+
 class _Sink:
-    """The open cv2 writer, kept apart from the system so a finaliser can release it."""
+    """The open cv2 writer and the thread that feeds it, kept apart from the system so a
+    finaliser can release them. Jobs are (BGR frame, snapshot paths) in video order."""
 
     def __init__(self):
         self.writer = None
+        self.error = None
+        self.snapshots = []
+        self._jobs = queue.Queue(QUEUE_FRAMES)
+        self._thread = None
+
+    def start(self, writer) -> None:
+        self.writer = writer
+        self._thread = threading.Thread(target=self._run, name="video-writer", daemon=True)
+        self._thread.start()
+
+    def submit(self, frame: np.ndarray, snapshot_paths: list) -> None:
+        self._jobs.put((frame, snapshot_paths))
+
+    def _run(self) -> None:
+        while (job := self._jobs.get()) is not None:
+            frame, snapshot_paths = job
+            self.writer.write(frame)
+            for path in snapshot_paths:
+                if cv2.imwrite(path, frame):
+                    self.snapshots.append(path)
+                elif self.error is None:
+                    self.error = RuntimeError(f"VideoWriter: cannot write snapshot '{path}'")
 
     def release(self):
+        if self._thread is not None:
+            self._jobs.put(None)
+            self._thread.join()
+            self._thread = None
         if self.writer is not None:
             self.writer.release()
             self.writer = None
@@ -75,7 +115,6 @@ class VideoWriter(LeafSystem):
         #: (width, height) of the video once opened; the fourcc that opened it
         self.frame_size, self.fourcc = None, None
         self.frames_written = 0
-        self.snapshots = []
         self._last = None
         self._closed = False
         self._sink = _Sink()
@@ -88,7 +127,8 @@ class VideoWriter(LeafSystem):
         for code in self._codes:
             writer = cv2.VideoWriter(self.path, cv2.VideoWriter_fourcc(*code), self.fps, size)
             if writer.isOpened():
-                self._sink.writer, self.frame_size, self.fourcc = writer, size, code
+                self.frame_size, self.fourcc = size, code
+                self._sink.start(writer)
                 return
             writer.release()
         raise RuntimeError(f"VideoWriter: cannot open '{self.path}' for writing with fourcc "
@@ -105,32 +145,41 @@ class VideoWriter(LeafSystem):
             return cv2.copyMakeBorder(bgr, 0, H - h, 0, W - w, cv2.BORDER_CONSTANT, value=0)
         return cv2.resize(bgr, (W, H), interpolation=cv2.INTER_AREA)
 
+    @property
+    def snapshots(self) -> list:
+        """Paths of the snapshots written so far (complete after :meth:`close`)."""
+        return list(self._sink.snapshots)
+
+    def _raise_thread_error(self) -> None:
+        if self._sink.error is not None:
+            error, self._sink.error = self._sink.error, None
+            raise error
+
     def _publish(self, context):
         if self._closed:
             return
+        self._raise_thread_error()
         image = self._image.Eval(context)
-        rgba = image.data
         if image.width() == 0 or image.height() == 0:
             frame = self._last
         else:
             if self._sink.writer is None:
                 self._open(image.width(), image.height())
-            frame = self._to_frame(rgba)
+            frame = self._to_frame(image.data)  # a new array: the queue owns it
         if frame is None:
             return
-        self._sink.writer.write(frame)
+        t = context.get_time()
+        snapshot_paths = []
+        while self._pending and t >= self._pending[0] - 1e-9:
+            snapshot_paths.append(os.path.join(self.snapshot_dir, f"snapshot_{self._pending.pop(0):g}s.png"))
+        self._sink.submit(frame, snapshot_paths)
         self._last = frame
         self.frames_written += 1
-        t = context.get_time()
-        while self._pending and t >= self._pending[0] - 1e-9:
-            path = os.path.join(self.snapshot_dir, f"snapshot_{self._pending.pop(0):g}s.png")
-            if not cv2.imwrite(path, frame):
-                raise RuntimeError(f"VideoWriter: cannot write snapshot '{path}'")
-            self.snapshots.append(path)
 
     def close(self) -> int:
         """Finalises the file (idempotent); later frames are ignored. Returns the number
         of frames written."""
         self._closed = True
         self._sink.release()
+        self._raise_thread_error()
         return self.frames_written

@@ -228,3 +228,16 @@ def test_video_writer_open_failure_names_the_path(tmp_path):
                                           rgba(np.zeros((8, 8, 3), dtype=np.uint8)))
     with pytest.raises(RuntimeError, match="missing"):
         simulator.AdvanceTo(0.0)
+
+
+def test_video_writer_snapshot_failure_is_raised_not_lost(tmp_path):
+    """The encoding thread's error (a snapshot folder that does not exist) reaches the
+    caller at the latest when the video is closed."""
+    writer = VideoWriter(tmp_path / "view.mp4", period_s=0.1, snapshot_times_s=[0.0],
+                         snapshot_dir=tmp_path / "missing")
+    simulator = Simulator(writer)
+    writer.GetInputPort("image").FixValue(simulator.get_mutable_context(),
+                                          rgba(np.zeros((8, 8, 3), dtype=np.uint8)))
+    with pytest.raises(RuntimeError, match="cannot write snapshot"):
+        simulator.AdvanceTo(0.5)
+        writer.close()
