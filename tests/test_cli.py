@@ -33,6 +33,7 @@ def short_run(tmp_path_factory):
     return out
 
 
+@pytest.mark.xdist_group("test_cli.short_run")
 def test_the_shortened_paper_run_writes_every_output_with_sane_metrics(short_run):
     metrics = json.loads((short_run / "metrics.json").read_text())
     assert METRIC_KEYS <= metrics.keys(), METRIC_KEYS - metrics.keys()
@@ -48,6 +49,7 @@ def test_the_shortened_paper_run_writes_every_output_with_sane_metrics(short_run
     assert (short_run / "recording.html").stat().st_size > 100_000
 
 
+@pytest.mark.xdist_group("test_cli.short_run")
 def test_log_has_named_signals_with_units(short_run):
     log = load_log(short_run / "log.npz")
     for name in ("v_r", "v_hat", "true_v_H", "phi_theta_hat", "true_euler", "rotor_command",

@@ -46,6 +46,7 @@ def test_pushing_forward_flies_along_alpha(no_pan_scanning):
     assert np.max(np.abs(v - v_r)) < 0.05, "the UAV flies the handle's command"
 
 
+@pytest.mark.xdist_group("test_haptic_loop.pan_scanning")
 def test_pan_scanning_swings_the_yaw_but_the_uav_flies_straight(pan_scanning):
     s = pan_scanning.signals
     # from the end of the pan's one-period fade-in (supervisor.pan_ramp_s), ~10.5 s
@@ -63,6 +64,7 @@ def test_pan_scanning_swings_the_yaw_but_the_uav_flies_straight(pan_scanning):
     assert np.max(np.abs(lateral)) < 0.10, f"lateral deviation {np.max(np.abs(lateral)):.3f} m"
 
 
+@pytest.mark.xdist_group("test_haptic_loop.pan_scanning")
 def test_operator_feels_the_uav_lag(pan_scanning):
     s = pan_scanning.signals
     _, tau = _window(s["tau_applied"], 5.0, 5.6)  # the UAV is still accelerating

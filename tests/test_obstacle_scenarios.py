@@ -30,12 +30,14 @@ def push_at_the_column():
     return simulate(load_scenario(None, PUSH_AT_THE_COLUMN))
 
 
+@pytest.mark.xdist_group("test_obstacle_scenarios.push_at_the_column")
 def test_pushing_at_the_column_does_not_collide(push_at_the_column):
     metrics = push_at_the_column.metrics
     assert metrics["collisions"] == 0
     assert metrics["min_true_obstacle_distance_m"] >= 0.35
 
 
+@pytest.mark.xdist_group("test_obstacle_scenarios.push_at_the_column")
 def test_pushing_at_the_column_ends_held_back(push_at_the_column):
     """Held near d_safe against the steady push (the push-back of the barrier; the
     operator's command, deflected by the force feedback, then slides the vehicle along
@@ -54,6 +56,7 @@ def test_pushing_at_the_column_ends_held_back(push_at_the_column):
     assert approach <= 0.03
 
 
+@pytest.mark.xdist_group("test_obstacle_scenarios.push_at_the_column")
 def test_pushing_at_the_column_is_pushed_back(push_at_the_column):
     """Paper Fig. 8: once the distance reaches d_safe the vehicle is pushed back while
     the operator still pushes (measured: from 0.494 m at 10.0 s to 0.511 m)."""
@@ -66,6 +69,7 @@ def test_pushing_at_the_column_is_pushed_back(push_at_the_column):
     assert np.all(s["q_intended"].at(t[after])[:, 0] > 0.04), "the hand keeps pushing"
 
 
+@pytest.mark.xdist_group("test_obstacle_scenarios.push_at_the_column")
 def test_the_haptic_cue_rises_when_the_obstacle_pushes_back(push_at_the_column):
     """Eqs. 15-18: the cue follows the velocity error, so the operator feels the column:
     the force against the push (-tau_x, D is NED: x forward) while held at the column is

@@ -86,6 +86,7 @@ def run(tmp_path_factory):
     return html, cmds, tracks(cmds)
 
 
+@pytest.mark.xdist_group("test_recording.run")
 def test_html_is_standalone(run):
     html, cmds, _ = run
     assert "MeshCat.Viewer" in html, "the meshcat viewer script is embedded"
@@ -94,6 +95,7 @@ def test_html_is_standalone(run):
     assert len(cmds) > 50
 
 
+@pytest.mark.xdist_group("test_recording.run")
 def test_vehicle_is_animated_on_every_frame(run):
     _, _, anim = run
     z = anim[(BODY, ".position")]
@@ -102,6 +104,7 @@ def test_vehicle_is_animated_on_every_frame(run):
     assert max(heights) - min(heights) > 0.3, "the vehicle takes off in the recording"
 
 
+@pytest.mark.xdist_group("test_recording.run")
 def test_ceiling_is_hidden(run):
     _, cmds, anim = run
     hidden = [c for c in cmds if c["type"] == "set_property" and c["path"] == CEILING
@@ -114,6 +117,7 @@ def test_ceiling_is_hidden(run):
         "the initial view is set"
 
 
+@pytest.mark.xdist_group("test_recording.run")
 def test_frustum_follows_the_camera_frame(run):
     _, cmds, anim = run
     objects = {c["path"] for c in cmds if c["type"] == "set_object"}
@@ -131,6 +135,7 @@ def test_frustum_follows_the_camera_frame(run):
     assert max(dq) < 1e-3, "orientation of the frustum is not the camera's"
 
 
+@pytest.mark.xdist_group("test_recording.run")
 def test_trail_spheres_appear_where_the_vehicle_was(run):
     _, cmds, anim = run
     spheres = sorted({c["path"] for c in cmds if c["type"] == "set_object"

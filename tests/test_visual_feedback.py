@@ -24,6 +24,7 @@ def hover_with_pan(tmp_path_factory):
     return simulate(load_scenario(None, HOVER_WITH_PAN), video_dir=out), out
 
 
+@pytest.mark.xdist_group("test_visual_feedback.hover_with_pan")
 def test_pan_frequency_and_displacement_are_estimated(hover_with_pan):
     """Paper Fig. 5 in the loop (A = 0.5 rad/s, omega = 1 rad/s: the yaw swings by
     about +-0.5 rad): the frequency within 2 %, the displacement within 1.5 deg RMS."""
@@ -36,6 +37,7 @@ def test_pan_frequency_and_displacement_are_estimated(hover_with_pan):
     assert 0.4 < swing.max() < 0.65 and -0.65 < swing.min() < -0.4, "psi_hat_s swings like the yaw"
 
 
+@pytest.mark.xdist_group("test_visual_feedback.hover_with_pan")
 def test_operator_view_video_and_snapshot_are_written(hover_with_pan):
     run, out = hover_with_pan
     video = cv2.VideoCapture(str(out / VIDEO_NAME))
