@@ -7,9 +7,9 @@ transform that minimises the robustly weighted photometric error
     r_i(T) = I_cur(pi(T X_i)) - I_ref(p_i),   X_i = z_i K^-1 [p_i; 1]
 
 over every reference pixel p_i with a valid depth z_i (NaN, 0, inf, negative skipped)
-and a defined image gradient. This module is a vectorised numpy implementation written
-for this project (no Drake, no per-pixel Python loops); the Drake ``LeafSystem``, the
-1-euro filter and eqs. 10-13 are built on top of it elsewhere.
+and a defined image gradient. This module is a vectorised numpy/OpenCV implementation
+written for this project (no Drake, no per-pixel Python loops); the Drake ``LeafSystem``,
+the 1-euro filter and eqs. 10-13 are built on top of it elsewhere.
 
 Algorithm
 ---------
@@ -21,26 +21,29 @@ Algorithm
   at d = 0 is built once per reference frame and level from the reference image
   gradient (central differences), so it is re-used by every iteration and by every
   current frame tracked against the same reference; each iteration re-weights it,
-  solves (J^T W J) d = J^T W r (numpy LU; 6x6) and updates T <- T exp(d)^-1.
+  solves (J^T W J) d = J^T W r (LU; 6x6) and updates T <- T exp(d)^-1. Residuals,
+  weights and Jacobians stay aligned over all reference points of the level (invalid
+  residuals are zero with zero weight), so J is never gathered per iteration.
 * Robust IRLS weights of the Student-t distribution, w = (nu + 1) / (nu + (r/sigma)^2),
-  with sigma^2 = mean(w r^2) solved by fixed-point iteration (started at
-  ``initial_scale``). The per-level error is that sigma^2 (the fixed point makes the
-  weighted mean squared residual equal to sigma^2).
+  with sigma^2 = mean(w r^2) solved by safeguarded Newton steps (started at
+  ``initial_scale``, then at the previous scale). The per-level error is that sigma^2
+  (the solution makes the weighted mean squared residual equal to sigma^2).
 * Per level: stop when the error rises (the step is undone), when it improves by less
   than ``convergence_threshold`` (relative), or after ``max_iterations``.
 * Reference pixels: every pixel with a valid depth, a gradient (not on the border) of
   at least ``min_gradient``; at most ``max_pixels_per_level`` per level (strongest
   gradients kept), which only matters when the input resolution is used.
-* Bilinear sampling of the current image (one gather of precomputed bilinear
-  coefficients per point); warped points outside the image or behind the camera are
-  dropped. Occlusions (when the current depth is given): a correspondence is trusted
+* Bilinear sampling of the current image (OpenCV's remap, exact in float32); warped
+  points whose stencil leaves the image, or behind the camera, are dropped. Occlusions
+  (when the current depth is given): a correspondence is trusted
   only if the warped depth z lies within ``occlusion_tolerance_m`` of the current
   depth, i.e. the [min, max] range of the valid current depths of its bilinear stencil
   meets [z - tol, z + tol]; otherwise (an occluder in front, a surface missing or much
   farther, no depth there) the point is dropped. This differs from Kerl's public code,
   which re-weights the stencil's neighbours individually (keeps a neighbour if its
-  depth > z - tol); testing the stencil's range keeps one gather per point and accepts
-  the large depth steps between neighbours on slanted surfaces at coarse levels.
+  depth > z - tol); testing the stencil's range keeps two lookups per point (min and
+  max tables, read at the stencil's top-left pixel) and accepts the large depth steps
+  between neighbours on slanted surfaces at coarse levels.
   Without the current depth, no occlusion test is made.
 * Validity: 'too few valid pixels' (reference depth or residuals below the minimum),
   'no texture' (too few textured pixels, or a singular normal matrix), 'error increased'
@@ -67,8 +70,10 @@ Conventions
 
 
 import math
+import threading
 from dataclasses import dataclass, field
 
+import cv2
 import numpy as np
 
 
@@ -80,16 +85,16 @@ class DenseOdometryParams:
     """Finest pyramid level used (0 = input resolution, each level halves both sides).
     Default: levels 1-3 (30x40 -> 60x80 -> 120x160 from our 240x320 input), i.e. Kerl's
     3 levels that never reach full resolution. Measured with analysis/bench_odometry.py
-    (360 frames at 30 Hz, noisy depth, 2 shared cores; median ms per frame incl.
-    prepare_frame, TUM RPE over 1 s):
-      levels 1-3, all pixels >= min_gradient:      9.7 ms, 0.0093 m/s, 0.36 deg/s
-      levels 1-2 / levels 1-4:              8.7 / 10.1 ms, 0.0100 / 0.0093 m/s
-      levels 2-4 (15x20 -> 60x80):                 5.6 ms, 0.027 m/s,  1.0 deg/s
-      levels 0-2 (60x80 -> 240x320), all pixels:  23.6 ms, 0.0029 m/s, 0.10 deg/s
-      levels 0-2, max_pixels_per_level=8000:      11.2 ms, 0.0042 m/s, 0.12 deg/s
-      OpenCV RGB_DEPTH on the same frames:        24.3 ms, 0.019 m/s,  0.89 deg/s
-    Levels 1-3 are the choice that meets the 10 ms budget; finest_level=0 with
-    max_pixels_per_level=8000 is the option when 2x lower drift is worth 1.5 ms."""
+    (360 frames at 30 Hz, noisy depth, 2 shared cores; median over the frames of the
+    best of 3 runs of ms per frame incl. prepare_frame, TUM RPE over 1 s):
+      levels 1-3, all pixels >= min_gradient:      3.2 ms, 0.0094 m/s, 0.36 deg/s
+      levels 1-2 / levels 1-4:               3.0 / 3.4 ms, 0.0100 / 0.0092 m/s
+      levels 2-4 (15x20 -> 60x80):                 1.7 ms, 0.027 m/s,  1.0 deg/s
+      levels 0-2 (60x80 -> 240x320), all pixels:   8.5 ms, 0.0031 m/s, 0.11 deg/s
+      levels 0-2, max_pixels_per_level=8000:       4.3 ms, 0.0042 m/s, 0.12 deg/s
+      OpenCV RGB_DEPTH on the same frames:          23 ms, 0.019 m/s,  0.89 deg/s
+    Levels 1-3 are the default; finest_level=0 with max_pixels_per_level=8000 is the
+    option when 2x lower drift is worth 1 ms per frame."""
     num_levels: int = 3
     """Number of pyramid levels used, from finest_level up (Kerl: 3)."""
     max_iterations: int = 30
@@ -99,16 +104,16 @@ class DenseOdometryParams:
     convergence_threshold: float = 1e-3
     """Stop a level when the error (sigma^2) improves by less than this fraction of it [1]
     (Kerl's 5e-7 is absolute on their scale; relative is scale-free). Measured: 3e-3
-    saves 0.8 ms per frame for +9 % RPE, 1e-2 saves 2.8 ms for +22 %."""
+    saves 0.3 ms per frame for +7 % RPE, 1e-2 saves 0.6 ms for +21 %."""
     nu: float = 5.0
     """Degrees of freedom of the Student-t residual model [1] (Kerl: 5)."""
     initial_scale: float = 5.0
-    """Start of the fixed-point iteration for sigma [grey levels, 0-255] (Kerl: 5)."""
+    """Start of the iteration for sigma at the coarsest level [grey levels, 0-255] (Kerl: 5)."""
     scale_tolerance: float = 1e-3
-    """Stop the sigma fixed-point iteration when sigma changes by less than this
-    [grey levels] (Kerl: 1e-3)."""
+    """Stop the sigma iteration when sigma changes by less than this [grey levels]
+    (Kerl: 1e-3)."""
     max_scale_iterations: int = 30
-    """Fixed-point iterations for sigma at most [1]."""
+    """Iterations for sigma at most [1]."""
     min_scale: float = 1e-3
     """Floor of sigma [grey levels]: noise-free identical images give zero residuals."""
     min_valid_fraction: float = 0.05
@@ -128,7 +133,7 @@ class DenseOdometryParams:
     min_gradient: float = 6.0
     """Reference pixels whose gradient magnitude is below this are not used [grey levels
     per pixel of their level] (Kerl: 0, every pixel is used). Measured: 6 drops the
-    flattest ~15 % of pixels, saves 0.8 ms per frame and leaves the RPE unchanged."""
+    flattest ~15 % of pixels, saves 0.1 ms per frame and leaves the RPE unchanged."""
     max_pixels_per_level: int = 20000
     """At most this many reference pixels per level [pixels]: where more pixels have a
     valid depth, those of strongest gradient are kept (semi-dense selection; bounds the
@@ -167,7 +172,7 @@ class DenseOdometryParams:
         ]
         for name, ok in checks:
             value = getattr(self, name)
-            if not ok or not np.isfinite(float(value)):
+            if not ok or not math.isfinite(float(value)):
                 raise ValueError(f"DenseOdometryParams.{name}: invalid value {value!r}")
 
     @property
@@ -210,7 +215,7 @@ class OdometryResult:
 def se3_exp(xi: np.ndarray) -> np.ndarray:
     """exp of the twist xi = (omega, v) as a 4x4 transform (scalar code: it runs per
     iteration on a 6-vector, where numpy's per-call overhead dominates)."""
-    wx, wy, wz, vx, vy, vz = (float(a) for a in xi)
+    wx, wy, wz, vx, vy, vz = np.asarray(xi, dtype=float).tolist()
     theta2 = wx * wx + wy * wy + wz * wz
     if theta2 < 1e-16:
         a, b, c = 1.0, 0.5, 1.0 / 6.0
@@ -247,59 +252,42 @@ def rotation_angle(R: np.ndarray) -> float:
 
 
 def downsample_intensity(image: np.ndarray) -> np.ndarray:
-    """2x2 block mean (odd last row/column dropped), float32."""
+    """2x2 block mean (odd last row/column dropped), float32 (OpenCV's area resize by
+    exactly 2, which is that mean)."""
     h, w = image.shape[0] // 2 * 2, image.shape[1] // 2 * 2
-    im = image[:h, :w].astype(np.float32, copy=False)
-    return (im[0::2, 0::2] + im[1::2, 0::2] + im[0::2, 1::2] + im[1::2, 1::2]) * np.float32(0.25)
+    return cv2.resize(image[:h, :w].astype(np.float32, copy=False), (w // 2, h // 2),
+                      interpolation=cv2.INTER_AREA)
 
 
 def downsample_depth(depth: np.ndarray) -> np.ndarray:
-    """Lower median of the valid (finite) depths of each 2x2 block; NaN if none is valid.
+    """Lower median of the valid depths of each 2x2 block; NaN if none is valid.
 
     The result is always one of the block's measured depths: no blending across depth
     edges and no influence of invalid pixels (1 or 2 valid: the nearer one; 3 or 4:
-    the second nearest). A 4-element sorting network keeps it vectorised and cheap.
+    the second nearest). A 4-element sorting network in which an invalid pixel (NaN, as
+    from :func:`sanitize_depth`) sorts last: minima by ``np.fmin`` (skips NaN), maxima
+    by ``np.maximum`` (keeps NaN).
     """
     h, w = depth.shape[0] // 2 * 2, depth.shape[1] // 2 * 2
     d = depth[:h, :w]
-    finite = np.isfinite(d)
-    d = np.where(finite, d, np.float32(np.inf)).astype(np.float32, copy=False)
-    n = (finite[0::2, 0::2].astype(np.int8) + finite[0::2, 1::2] + finite[1::2, 0::2] + finite[1::2, 1::2])
-    a, b, c, e = d[0::2, 0::2], d[0::2, 1::2], d[1::2, 0::2], d[1::2, 1::2]
-    a, b = np.minimum(a, b), np.maximum(a, b)
-    c, e = np.minimum(c, e), np.maximum(c, e)
-    a, c = np.minimum(a, c), np.maximum(a, c)
-    b = np.minimum(np.minimum(b, e), c)  # second smallest (e's maximum is not needed)
-    out = np.where(n >= 3, b, a)
-    out[n == 0] = np.nan
-    return out
-
-
-def bilinear_coefficients(image: np.ndarray) -> np.ndarray:
-    """(h*w, 4) float32 rows (c0, c1, c2, c3) per pixel (y, x) such that the bilinear
-    interpolation at (x + ax, y + ay), 0 <= ax, ay <= 1, is c0 + c1 ax + c2 ay + c3 ax ay
-    (last row and column: zeros, never used). One row gather per sample point."""
-    h, w = image.shape
-    C = np.zeros((h, w, 4), np.float32)
-    i00, i01, i10, i11 = image[:-1, :-1], image[:-1, 1:], image[1:, :-1], image[1:, 1:]
-    C[:-1, :-1, 0] = i00
-    C[:-1, :-1, 1] = i01 - i00
-    C[:-1, :-1, 2] = i10 - i00
-    C[:-1, :-1, 3] = i11 - i10 - i01 + i00
-    return C.reshape(h * w, 4)
+    row_lo, row_hi = np.fmin(d[:, 0::2], d[:, 1::2]), np.maximum(d[:, 0::2], d[:, 1::2])  # horizontal pairs
+    lo1, hi1, lo2, hi2 = row_lo[0::2], row_hi[0::2], row_lo[1::2], row_hi[1::2]
+    first, middle_lo, middle_hi = np.fmin(lo1, lo2), np.maximum(lo1, lo2), np.fmin(hi1, hi2)
+    second, third = np.fmin(middle_lo, middle_hi), np.maximum(middle_lo, middle_hi)
+    np.copyto(first, second, where=third == third)  # 3 or 4 valid (third is not NaN): the second nearest
+    return first
 
 
 def stencil_depth_range(depth: np.ndarray) -> np.ndarray:
-    """(h*w, 2) float32 rows (min, max) of the valid depths of the bilinear stencil
-    {(y, x), (y, x+1), (y+1, x), (y+1, x+1)} of each pixel; NaN if none is valid (and in
-    the last row and column, never used)."""
+    """(2, h, w) float32 planes min, max of the valid depths of the bilinear stencil
+    {(y, x), (y, x+1), (y+1, x), (y+1, x+1)} of each pixel, for the occlusion test; NaN
+    if none is valid (and in the last row and column, never read)."""
     h, w = depth.shape
-    out = np.full((h, w, 2), np.nan, np.float32)
-    with np.errstate(invalid="ignore"):
-        a, b, c, e = depth[:-1, :-1], depth[:-1, 1:], depth[1:, :-1], depth[1:, 1:]
-        out[:-1, :-1, 0] = np.fmin(np.fmin(a, b), np.fmin(c, e))  # fmin/fmax skip NaN
-        out[:-1, :-1, 1] = np.fmax(np.fmax(a, b), np.fmax(c, e))
-    return out.reshape(h * w, 2)
+    out = np.full((2, h, w), np.nan, np.float32)
+    for bound, op in zip(out, (np.fmin, np.fmax)):  # fmin/fmax skip NaN
+        pairs = op(depth[:, :-1], depth[:, 1:])
+        op(pairs[:-1], pairs[1:], out=bound[:-1, :-1])
+    return out
 
 
 def scale_intrinsics(K: np.ndarray) -> np.ndarray:
@@ -314,9 +302,10 @@ def scale_intrinsics(K: np.ndarray) -> np.ndarray:
 
 def sanitize_depth(depth: np.ndarray) -> np.ndarray:
     """float32 depth [m] with NaN for every invalid pixel (NaN, inf, <= 0)."""
-    d = np.array(depth, dtype=np.float32)
-    d[~(np.isfinite(d) & (d > 0))] = np.nan
-    return d
+    d = np.asarray(depth, dtype=np.float32)
+    valid = d > 0
+    valid &= d < np.inf
+    return np.where(valid, d, np.float32(np.nan))
 
 
 # --------------------------------------------------------------------------- frames
@@ -347,18 +336,51 @@ class ReferenceLevel:
 
 
 @dataclass
+class Gradient:
+    """Central-difference image gradient of one level; the one-pixel border is zero."""
+
+    gx: np.ndarray  # (h, w) float32 dI/dx [grey levels per pixel]
+    gy: np.ndarray  # (h, w) float32 dI/dy
+    magnitude2: np.ndarray  # (h, w) float32 gx^2 + gy^2
+
+
+def central_gradient(image: np.ndarray) -> Gradient:
+    """Central differences (I(x+1) - I(x-1)) / 2 of the interior pixels."""
+    h, w = image.shape
+    gx = np.zeros((h, w), np.float32)
+    gy = np.zeros((h, w), np.float32)
+    np.subtract(image[1:-1, 2:], image[1:-1, :-2], out=gx[1:-1, 1:-1])
+    np.subtract(image[2:, 1:-1], image[:-2, 1:-1], out=gy[1:-1, 1:-1])
+    gx *= np.float32(0.5)
+    gy *= np.float32(0.5)
+    magnitude2 = gx * gx
+    magnitude2 += gy * gy
+    return Gradient(gx, gy, magnitude2)
+
+
+@dataclass
 class FrameLevel:
     intensity: np.ndarray  # (h, w) float32
     depth: np.ndarray  # (h, w) float32, NaN invalid
     K: np.ndarray  # (3, 3) float64
-    stencil_depth: np.ndarray | None = None  # (h*w, 2) stencil_depth_range(depth), occlusion test
-    bilinear: np.ndarray | None = None  # (h*w, 4) bilinear_coefficients(intensity)
-    reference: ReferenceLevel | None = None
+    stencil_depth: np.ndarray | None = None  # (2, h, w) stencil_depth_range(depth), occlusion test
+    gradient: Gradient | None = None  # central_gradient(intensity), on first use
+    reference: ReferenceLevel | None = None  # on first use as reference
+
+    def image_gradient(self) -> Gradient:
+        """The intensity gradient, computed on first use."""
+        if self.gradient is None:
+            self.gradient = central_gradient(self.intensity)
+        return self.gradient
 
 
 @dataclass
 class PreparedFrame:
-    """A frame's pyramid (and, lazily, its reference data); see :func:`prepare_frame`."""
+    """A frame's pyramid (and, lazily, its reference data); see :func:`prepare_frame`.
+
+    Never changed after :func:`prepare_frame` except for those caches, which are pure
+    functions of the frame (so a frame may be shared, e.g. between copies of a state).
+    """
 
     levels: list[FrameLevel]
     params: DenseOdometryParams
@@ -379,11 +401,10 @@ class PreparedFrame:
 
     def textured_fraction(self, level: int) -> float:
         """Fraction of pixels whose intensity gradient reaches ``texture_gradient``."""
-        I = self.levels[level].intensity
-        gx = np.abs(I[:, 2:] - I[:, :-2])[1:-1] * np.float32(0.5)
-        gy = np.abs(I[2:] - I[:-2])[:, 1:-1] * np.float32(0.5)
-        textured = np.count_nonzero(gx * gx + gy * gy >= np.float32(self.params.texture_gradient) ** 2)
-        return textured / I.size
+        data = self.levels[level]
+        interior = data.image_gradient().magnitude2[1:-1, 1:-1]
+        textured = np.count_nonzero(interior >= np.float32(self.params.texture_gradient) ** 2)
+        return textured / data.intensity.size
 
     def reference_level(self, level: int) -> ReferenceLevel:
         data = self.levels[level]
@@ -392,19 +413,11 @@ class PreparedFrame:
         return data.reference
 
 
-def _reference_level(data: FrameLevel, params: DenseOdometryParams) -> ReferenceLevel:
-    image, depth, K = data.intensity, data.depth, data.K
-    h, w = image.shape
-    # central differences; the one-pixel border has no gradient and is not used
-    gx = np.zeros((h, w), np.float32)
-    gy = np.zeros((h, w), np.float32)
-    np.subtract(image[:, 2:], image[:, :-2], out=gx[:, 1:-1])
-    np.subtract(image[2:, :], image[:-2, :], out=gy[1:-1, :])
-    gx *= np.float32(0.5)
-    gy *= np.float32(0.5)
-    valid = np.isfinite(depth)
-    valid[0, :] = valid[-1, :] = valid[:, 0] = valid[:, -1] = False
-    magnitude2 = gx * gx + gy * gy
+def _reference_pixels(data: FrameLevel, params: DenseOdometryParams) -> tuple[np.ndarray, int, int]:
+    """(flat indices of the reference pixels p_i, textured count, with-depth count)."""
+    magnitude2 = data.image_gradient().magnitude2
+    valid = np.isfinite(data.depth)
+    valid[0, :] = valid[-1, :] = valid[:, 0] = valid[:, -1] = False  # no gradient on the border
     textured = int(np.count_nonzero(valid & (magnitude2 >= np.float32(params.texture_gradient) ** 2)))
     with_depth = int(np.count_nonzero(valid))
     if params.min_gradient > 0:
@@ -415,22 +428,45 @@ def _reference_level(data: FrameLevel, params: DenseOdometryParams) -> Reference
         candidates = magnitude2[valid]
         threshold = np.partition(candidates, count - params.max_pixels_per_level)[count - params.max_pixels_per_level]
         valid &= magnitude2 >= threshold
-    flat = np.flatnonzero(valid)
-    v = (flat // w).astype(np.float32)
-    u = (flat % w).astype(np.float32)
-    z = depth.ravel().take(flat)
-    fx, fy, cx, cy = (np.float32(K[0, 0]), np.float32(K[1, 1]), np.float32(K[0, 2]), np.float32(K[1, 2]))
-    inv_z = np.float32(1.0) / z
-    x = (u - cx) * (z / fx)
-    y = (v - cy) * (z / fy)
-    # dI/dX = grad I . d pi / dX  (pi the pinhole projection)
-    a = gx.ravel().take(flat) * fx * inv_z
-    b = gy.ravel().take(flat) * fy * inv_z
-    c = -(a * x + b * y) * inv_z
-    # exp(d) X ~ X + omega x X + v  =>  dI/domega = X x (a, b, c), dI/dv = (a, b, c)
-    jacobian = np.stack([y * c - z * b, z * a - x * c, x * b - y * a, a, b, c])
-    return ReferenceLevel(points_h=np.stack([x, y, z, np.ones_like(z)]), intensity=image.ravel().take(flat),
-                          jacobian=jacobian, textured=textured, with_depth=with_depth)
+    return np.flatnonzero(valid), textured, with_depth
+
+
+def _reference_level(data: FrameLevel, params: DenseOdometryParams) -> ReferenceLevel:
+    """3-D points X_i = z_i K^-1 [p_i; 1], intensities and inverse-compositional
+    Jacobians of the reference pixels of one level (written in place: few temporaries)."""
+    flat, textured, with_depth = _reference_pixels(data, params)
+    (h, w), K, gradient = data.intensity.shape, data.K, data.image_gradient()
+    fx, fy = np.float32(K[0, 0]), np.float32(K[1, 1])
+    # normalised coordinates X / z of the pixels, from one row and one column
+    xn = np.tile((np.arange(w, dtype=np.float32) - np.float32(K[0, 2])) / fx, h).take(flat)
+    yn = np.repeat((np.arange(h, dtype=np.float32) - np.float32(K[1, 2])) / fy, w).take(flat)
+    z = data.depth.ravel().take(flat)
+    points_h = np.empty((4, flat.size), np.float32)
+    np.multiply(xn, z, out=points_h[0])
+    np.multiply(yn, z, out=points_h[1])
+    points_h[2], points_h[3] = z, 1.0
+    # dI/dX = grad I . d pi / dX = (a, b, c) / z with a = fx gx, b = fy gy,
+    # c = -(a xn + b yn); exp(d) X ~ X + omega x X + v, so dI/dv = (a, b, c) / z and
+    # dI/domega = X x (a, b, c) / z = (xn, yn, 1) x (a, b, c)
+    jacobian = np.empty((6, flat.size), np.float32)
+    a, b, c = jacobian[3], jacobian[4], jacobian[5]
+    tmp = np.empty_like(z)
+    gradient.gx.ravel().take(flat, out=a)
+    a *= fx
+    gradient.gy.ravel().take(flat, out=b)
+    b *= fy
+    np.multiply(a, xn, out=c)
+    c += np.multiply(b, yn, out=tmp)
+    np.negative(c, out=c)
+    np.multiply(yn, c, out=jacobian[0])
+    jacobian[0] -= b
+    np.multiply(xn, c, out=jacobian[1])
+    np.subtract(a, jacobian[1], out=jacobian[1])
+    np.multiply(xn, b, out=jacobian[2])
+    jacobian[2] -= np.multiply(yn, a, out=tmp)
+    jacobian[3:] /= z
+    return ReferenceLevel(points_h=points_h, intensity=data.intensity.ravel().take(flat), jacobian=jacobian,
+                          textured=textured, with_depth=with_depth)
 
 
 def prepare_frame(gray: np.ndarray, depth: np.ndarray | None, K: np.ndarray,
@@ -468,9 +504,8 @@ def prepare_frame(gray: np.ndarray, depth: np.ndarray | None, K: np.ndarray,
                                  downsample_depth(last.depth) if has_depth else
                                  np.full(np.array(last.depth.shape) // 2, np.nan, np.float32),
                                  scale_intrinsics(last.K)))
-    for level in levels[params.finest_level:]:
-        level.bilinear = bilinear_coefficients(level.intensity)
-        if has_depth and params.use_current_depth:
+    if has_depth and params.use_current_depth:
+        for level in levels[params.finest_level:]:
             level.stencil_depth = stencil_depth_range(level.depth)
     return PreparedFrame(levels=levels, params=params, has_depth=has_depth)
 
@@ -479,76 +514,164 @@ def prepare_frame(gray: np.ndarray, depth: np.ndarray | None, K: np.ndarray,
 
 
 def student_t_weights(r: np.ndarray, sigma: float, nu: float) -> np.ndarray:
-    """w = (nu + 1) / (nu + (r / sigma)^2)."""
-    return (nu + 1.0) / (nu + (r / sigma) ** 2)
+    """w = (nu + 1) / (nu + (r / sigma)^2), computed as (nu + 1) sigma^2 / (nu sigma^2 + r^2)."""
+    s = sigma * sigma
+    w = np.square(r)
+    w += nu * s
+    return np.divide((nu + 1.0) * s, w, out=w)
 
 
 def student_t_scale(r: np.ndarray, nu: float, sigma0: float, tol: float = 1e-3,
-                    max_iterations: int = 30, min_scale: float = 1e-3) -> float:
-    """sigma solving sigma^2 = mean(w(r; sigma) r^2) by fixed-point iteration from sigma0.
+                    max_iterations: int = 30, min_scale: float = 1e-3, count: int | None = None) -> float:
+    """sigma with sigma^2 = mean(w(r; sigma) r^2): the fixed point of Kerl's iteration
+    sigma^2 <- mean(w r^2), searched from sigma0.
 
-    Written as sigma^2 <- (nu + 1) sigma^2 mean(r^2 / (nu sigma^2 + r^2)) (three passes
-    over r per iteration); stops when sigma changes by less than ``tol``; never below
-    ``min_scale``.
+    In s = sigma^2 and b_i = r_i^2 / (r_i^2 + nu s) it is the root of g(s) = (nu + 1)
+    mean(b) - 1 (unique: g decreases). Newton steps on s, g'(s) = -(nu + 1)
+    mean(b (1 - b)) / s, converge quadratically (two dot products over b per step);
+    where a step would not stay positive, the fixed-point step s <- (nu + 1) s mean(b)
+    is taken. Stops when sigma changes by less than ``tol``; never below ``min_scale``.
+    ``count``: number of residuals when ``r`` is zero-padded (zeros add nothing to the
+    sums); default r.size.
     """
-    if r.size == 0:
+    n = r.size if count is None else count
+    if n == 0:
         return float("nan")
     r2 = np.square(r, dtype=np.float64 if r.dtype != np.float32 else np.float32)
-    buf = np.empty_like(r2)
-    n = r2.size
+    b = np.empty_like(r2)
+    ones = np.ones(r2.size, r2.dtype)
     sigma = max(float(sigma0), min_scale)
     for _ in range(max_iterations):
-        s2 = sigma * sigma
-        np.add(r2, nu * s2, out=buf)
-        np.divide(r2, buf, out=buf)
-        new = max(math.sqrt((nu + 1.0) * s2 * float(np.add.reduce(buf)) / n), min_scale)
+        s = sigma * sigma
+        np.add(r2, nu * s, out=b)
+        np.divide(r2, b, out=b)
+        mean_b = float(np.dot(b, ones)) / n
+        spread = mean_b - float(np.dot(b, b)) / n  # mean(b (1 - b))
+        fixed_point = (nu + 1.0) * s * mean_b
+        newton = s + s * ((nu + 1.0) * mean_b - 1.0) / ((nu + 1.0) * spread) if spread > 0 else 0.0
+        new = max(math.sqrt(newton if newton > 0 else fixed_point), min_scale)
         if abs(new - sigma) < tol:
             return new
         sigma = new
     return sigma
 
 
-def _residuals(ref: ReferenceLevel, cur: FrameLevel, T: np.ndarray, params: DenseOdometryParams,
-               occlusion: bool):
-    """(residuals, indices into ref) of the reference points that warp into the image
-    (and, with ``occlusion``, pass the occlusion test). Written for few numpy calls:
-    at 120x160 each call on the ~18k points costs ~10 us."""
-    h, w = cur.intensity.shape
-    # homogeneous pixel coordinates K (R X + t), one (3, 4) @ (4, N) product
-    M = np.empty((3, 4), np.float32)
-    M[:, :3] = cur.K @ T[:3, :3]
-    M[:, 3] = cur.K @ T[:3, 3]
-    q = M @ ref.points_h
+_scratch = threading.local()
+
+
+def _scratch_array(name: str, rows: int, cols: int) -> np.ndarray:
+    """A (rows, cols) float32 work array kept per thread and re-used by later calls
+    (contents undefined; never returned or stored). The large temporaries of every
+    iteration would otherwise each be fresh, page-faulting memory."""
+    buffer = getattr(_scratch, name, None)
+    if buffer is None or buffer.size < rows * cols:
+        buffer = np.empty(rows * cols, np.float32)
+        setattr(_scratch, name, buffer)
+    return buffer[:rows * cols].reshape(rows, cols)
+
+
+_REMAP_POINTS = 32766  # cv2.remap takes maps of fewer than SHRT_MAX columns
+
+
+def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray, interpolation: int) -> np.ndarray:
+    """(N,) float32 values of the (h, w) float32 ``image`` at the points (x, y) (1-D
+    float32 pixel coordinates), NaN where the interpolation stencil leaves the image."""
+    if 0 < x.size <= _REMAP_POINTS:
+        return cv2.remap(image, x[None], y[None], interpolation, borderMode=cv2.BORDER_CONSTANT,
+                         borderValue=np.nan)[0]
+    chunks = [_sample(image, x[i:i + _REMAP_POINTS], y[i:i + _REMAP_POINTS], interpolation)
+              for i in range(0, x.size, _REMAP_POINTS)]
+    return np.concatenate([np.empty(0, np.float32), *chunks])
+
+
+def _residuals(ref: ReferenceLevel, cur: FrameLevel, T: np.ndarray,
+               occlusion_tolerance: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(r, valid), both (N,) over all reference points: r_i = I_cur(pi(T X_i)) - I_ref(p_i)
+    where the point warps in front of the camera and its bilinear stencil lies in the
+    image (and, with an ``occlusion_tolerance`` [m], it passes the occlusion test), 0
+    elsewhere. Full-length arrays (no compaction) keep the Jacobians aligned with r.
+
+    OpenCV's remap interpolates (exactly, in float32); the stencil's depth range is
+    read at the nearest 2x2 block centre, (u - 1/2, v - 1/2) rounded, i.e. the stencil's
+    top-left pixel (at an exact integer coordinate, either block containing the point).
+    """
+    # K (R X + t), homogeneous pixel coordinates; divided by z >= 1e-3 (nearer points are dropped)
+    q = np.matmul((cur.K @ T[:3]).astype(np.float32), ref.points_h, out=_scratch_array("q", 3, ref.size))
     z = q[2]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        uv = q[:2] / z
-        fuv = np.floor(uv)
-        xy0 = fuv.astype(np.int32)  # NaN/inf give INT_MIN: fails the unsigned test below
-    # 0 <= x0 <= w-2 and 0 <= y0 <= h-2 with one unsigned comparison each; z > 0
-    ok = xy0[0].view(np.uint32) <= w - 2
-    ok &= xy0[1].view(np.uint32) <= h - 2
-    ok &= z > 1e-3
-    idx = np.flatnonzero(ok)
-    flat = xy0[1] * w  # garbage where not ok; only idx is read (1-D takes: faster than 2-D)
-    flat += xy0[0]
-    flat = flat.take(idx)
-    if occlusion:
+    uv = np.divide(q[:2], np.maximum(z, np.float32(1e-3)), out=q[:2])
+    r = _sample(cur.intensity, uv[0], uv[1], cv2.INTER_LINEAR)
+    r -= ref.intensity
+    valid = np.isfinite(r)
+    valid &= z > 1e-3
+    if occlusion_tolerance is not None:
         # trusted only if the warped depth z is within the tolerance of the current depth:
         # [min, max] of the stencil's valid depths meets [z - tol, z + tol]
-        span = cur.stencil_depth.take(flat, axis=0).T
-        zi = z.take(idx)
-        tol = np.float32(params.occlusion_tolerance_m)
-        keep = span[1] > zi - tol
-        keep &= span[0] < zi + tol
-        if not keep.all():
-            idx, flat = idx[keep], flat[keep]
-    uv -= fuv  # fractional parts (ax, ay)
-    ax = uv[0].take(idx)
-    ay = uv[1].take(idx)
-    c = cur.bilinear.take(flat, axis=0).T  # (4, n): one row gather per point
-    sampled = c[0] + ax * (c[1] + ay * c[3]) + ay * c[2]
-    sampled -= ref.intensity.take(idx)
-    return sampled, idx
+        uv -= np.float32(0.5)
+        z_min = _sample(cur.stencil_depth[0], uv[0], uv[1], cv2.INTER_NEAREST)
+        z_max = _sample(cur.stencil_depth[1], uv[0], uv[1], cv2.INTER_NEAREST)
+        tol = np.float32(occlusion_tolerance)
+        valid &= z_max > z - tol
+        valid &= z_min < z + tol
+    r[~valid] = 0.0
+    return r, valid
+
+
+@dataclass
+class _Evaluation:
+    """Residuals of one level at one T with their Student-t scale (error = sigma^2)."""
+
+    T: np.ndarray
+    r: np.ndarray  # (N,) zero where not valid
+    valid: np.ndarray  # (N,) bool
+    count: int  # valid residuals
+    sigma: float  # inf when fewer than the level's minimum
+
+    @property
+    def error(self) -> float:
+        return self.sigma * self.sigma
+
+
+def _evaluate(ref: ReferenceLevel, cur: FrameLevel, T: np.ndarray, sigma0: float, min_count: int,
+              params: DenseOdometryParams, occlusion: bool) -> _Evaluation:
+    """Residuals at T and, if at least ``min_count`` are valid, their scale from sigma0."""
+    r, valid = _residuals(ref, cur, T, params.occlusion_tolerance_m if occlusion else None)
+    count = int(np.count_nonzero(valid))
+    sigma = np.inf if count < min_count else student_t_scale(
+        r, params.nu, sigma0, params.scale_tolerance, params.max_scale_iterations, params.min_scale, count)
+    return _Evaluation(T, r, valid, count, sigma)
+
+
+def _normal_equations(jacobian: np.ndarray, ev: _Evaluation, nu: float) -> tuple[np.ndarray, np.ndarray]:
+    """(J^T W J, J^T W r) in float64, W the Student-t weights of the valid residuals."""
+    wgt = student_t_weights(ev.r, np.float32(ev.sigma), np.float32(nu))
+    wgt *= ev.valid
+    Jw = np.multiply(jacobian, wgt, out=_scratch_array("Jw", *jacobian.shape))
+    return (Jw @ jacobian.T).astype(np.float64), (Jw @ ev.r).astype(np.float64)
+
+
+def _gauss_newton(ref: ReferenceLevel, cur: FrameLevel, ev: _Evaluation, min_count: int,
+                  params: DenseOdometryParams, occlusion: bool):
+    """Gauss-Newton iterations of one level from ``ev`` (see the module docstring).
+
+    Returns (the last accepted evaluation, iterations, the last J^T W J, failure reason
+    or '')."""
+    H = None
+    for iteration in range(1, params.max_iterations + 1):
+        H, g = _normal_equations(ref.jacobian, ev, params.nu)
+        solved, delta = cv2.solve(H, g[:, None], flags=cv2.DECOMP_LU)
+        if not solved:  # singular: no gradient constrains the motion
+            return ev, iteration, H, "no texture"
+        delta = delta.ravel()
+        if not np.isfinite(delta).all():
+            return ev, iteration, H, "numerical failure"
+        new = _evaluate(ref, cur, ev.T @ se3_exp(-delta), ev.sigma, min_count, params, occlusion)  # T exp(d)^-1
+        if new.error > ev.error:
+            return ev, iteration, H, ""  # undo (also when too few residuals are left)
+        improvement = (ev.error - new.error) / ev.error
+        ev = new
+        if improvement < params.convergence_threshold:
+            return ev, iteration, H, ""
+    return ev, params.max_iterations, H, ""
 
 
 def _invalid(T, reason, num_pixels=0, iterations=0, error=float("nan"), per_level=None):
@@ -595,67 +718,34 @@ def estimate_motion_prepared(reference: PreparedFrame, current: PreparedFrame,
     if current.textured_fraction(finest) < params.min_textured_fraction:
         return _invalid(T0, "no texture", 0)  # a blank current view matches nothing
 
-    T = T0.copy()
-    sigma = params.initial_scale
+    T, sigma = T0, params.initial_scale
     total_iterations, per_level = 0, []
-    H = None
-    num_pixels, error = 0, float("nan")
-    scale = dict(nu=params.nu, tol=params.scale_tolerance, max_iterations=params.max_scale_iterations,
-                 min_scale=params.min_scale)
+    H = ev = None
     for level in params.levels:
         ref = reference.reference_level(level)
         cur = current.levels[level]
         level_min = max(6, int(min_pixels * ref.size / max(fine_ref.size, 1)))
-        r, idx = _residuals(ref, cur, T, params, occlusion)
-        if r.size < level_min:
+        ev = _evaluate(ref, cur, T, sigma, level_min, params, occlusion)
+        if ev.count < level_min:
             if level == finest:
-                return _invalid(T, "too few valid pixels", r.size, total_iterations, per_level=per_level)
+                return _invalid(T, "too few valid pixels", ev.count, total_iterations, per_level=per_level)
             per_level.append(0)
             continue
-        sigma = student_t_scale(r, sigma0=sigma, **scale)
-        error = sigma * sigma
         if level == finest:
             # error at the initial guess: when the coarse levels led astray from a better
             # guess (e.g. an accurate prediction), the finest level starts from the guess
-            if len(params.levels) == 1:
-                initial_error = error
-            else:
-                r0, idx0 = _residuals(ref, cur, T0, params, occlusion)
-                sigma0 = student_t_scale(r0, sigma0=sigma, **scale) if r0.size >= min_pixels else np.inf
-                initial_error = sigma0 * sigma0
-                if initial_error < error:
-                    T, r, idx, sigma, error = T0.copy(), r0, idx0, sigma0, initial_error
-        iterations = 0
-        for _ in range(params.max_iterations):
-            iterations += 1
-            wgt = student_t_weights(r, np.float32(sigma), np.float32(params.nu))
-            J = ref.jacobian.take(idx, axis=1)
-            Jw = J * wgt
-            H = (Jw @ J.T).astype(np.float64)
-            g = (Jw @ r).astype(np.float64)
-            try:
-                delta = np.linalg.solve(H, g)
-            except np.linalg.LinAlgError:  # singular: no gradient constrains the motion
-                return _invalid(T, "no texture", r.size, total_iterations + iterations, error, per_level)
-            if not np.all(np.isfinite(delta)):
-                return _invalid(T, "numerical failure", r.size, total_iterations + iterations, error, per_level)
-            T_new = T @ se3_exp(-delta)  # T exp(delta)^-1
-            r_new, idx_new = _residuals(ref, cur, T_new, params, occlusion)
-            if r_new.size < level_min:
-                break
-            sigma_new = student_t_scale(r_new, sigma0=sigma, **scale)
-            error_new = sigma_new * sigma_new
-            if error_new > error:
-                break  # undo: keep T
-            T, r, idx, sigma = T_new, r_new, idx_new, sigma_new
-            improvement = (error - error_new) / error
-            error = error_new
-            if improvement < params.convergence_threshold:
-                break
+            at_guess = ev if len(params.levels) == 1 else _evaluate(ref, cur, T0, ev.sigma, min_pixels, params,
+                                                                    occlusion)
+            initial_error = at_guess.error
+            ev = at_guess if at_guess.error < ev.error else ev
+        ev, iterations, H, reason = _gauss_newton(ref, cur, ev, level_min, params, occlusion)
         total_iterations += iterations
+        if reason:
+            return _invalid(ev.T, reason, ev.count, total_iterations, ev.error, per_level)
         per_level.append(iterations)
-        num_pixels = r.size
+        T, sigma = ev.T, ev.sigma
 
+    num_pixels, error = ev.count, ev.error
     if not np.all(np.isfinite(T)) or H is None:
         return _invalid(T, "numerical failure", num_pixels, total_iterations, error, per_level)
     try:

@@ -19,7 +19,7 @@ g z_H) (specific force plus gravity is the acceleration), for at most
 output is flagged invalid meanwhile, every failure is counted, and no output is NaN.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -66,9 +66,18 @@ class RgbdOdometryParams:
                 raise ValueError(f"velocity_source.odometry.{name} must be positive")
 
 
-@dataclass
+@dataclass(frozen=True)
 class _OdometryMemory:
-    """What the odometry remembers between frames (kept in the Context)."""
+    """What the odometry remembers between frames (kept in the Context's abstract state).
+
+    Immutable: each frame builds a new memory with ``dataclasses.replace`` and sets it
+    into the state; no field, array or frame of an existing memory is ever changed
+    (the reference ``PreparedFrame`` only fills its caches, which depend on the frame
+    alone). Sharing one memory between copies of a State is therefore safe, and
+    ``__deepcopy__`` returns the memory itself: Drake deep-copies Python abstract state
+    whenever it copies a State (several times per frame), which would otherwise copy
+    the reference frame's pyramid each time.
+    """
 
     reference: object = None  # PreparedFrame the next frame is aligned to
     T_C0_Cref: np.ndarray = field(default_factory=lambda: np.eye(4))  # pose of that reference
@@ -80,6 +89,9 @@ class _OdometryMemory:
     t_last: float = 0.0  # time of the previous frame [s]
     t_valid: float = 0.0  # time of the last valid frame [s]
     v_C_valid: np.ndarray = field(default_factory=lambda: np.zeros(3))  # last valid ^{C_k} v_hat_{C_k}
+
+    def __deepcopy__(self, memo):
+        return self  # never mutated (see above)
 
 
 # discrete state layout: ^H v_hat_Q (3), valid flag, failure count
@@ -146,34 +158,36 @@ class RgbdOdometry(LeafSystem):
         return T
 
     def _on_frame(self, context, state):
-        memory = state.get_mutable_abstract_state(int(self._memory)).get_value()
+        memory = context.get_abstract_state(int(self._memory)).get_value()
         estimate = state.get_mutable_discrete_state(int(self._estimate)).get_mutable_value()
+        state.get_mutable_abstract_state(int(self._memory)).set_value(self._next_memory(context, memory, estimate))
+
+    def _next_memory(self, context, memory: _OdometryMemory, estimate: np.ndarray) -> _OdometryMemory:
+        """The memory after this frame, a new object (``memory`` is left unchanged);
+        ``estimate``, the discrete state vector, is updated in place."""
         t = context.get_time()
         omega, phi, theta = self._imu_estimates(context)
         frame = self._frame(context)
-        if frame is None and memory.reference is None:
-            return
         if memory.reference is None:
-            memory.reference, memory.t_last, memory.t_valid = frame, t, t
-            return
+            return memory if frame is None else replace(memory, reference=frame, t_last=t, t_valid=t)
         dt = t - memory.t_last
-        valid = self._track(memory, frame, omega, dt)
+        memory, valid = self._track(memory, frame, omega, dt)
         if not valid:
             estimate[_FAILURES] += 1
         p_prev = memory.p_hat
-        self._filter_pose(memory, dt)
-        memory.t_last = t
+        memory = replace(self._filter_pose(memory, dt), t_last=t)
         if p_prev is None:  # first motion: no filtered previous pose to differentiate yet
-            return
+            return memory
         if valid:
             v_C = v_Ck_from_camera_poses(memory.R_hat, memory.p_hat, p_prev, dt)  # eq. 10
             v_Q = v_Q_from_v_C(v_C, omega, self._R_QC, self._p_QC)  # eq. 12
             estimate[_V] = v_H_from_v_Q(v_Q, phi, theta)  # eq. 13
-            memory.v_C_valid, memory.t_valid = v_C, t
+            memory = replace(memory, v_C_valid=v_C, t_valid=t)
         else:
             estimate[_V] = self._bridged_velocity(context, estimate[_V], t - memory.t_valid, dt,
                                                   phi, theta)
         estimate[_VALID] = 1.0 if valid else 0.0
+        return memory
 
     def _frame(self, context):
         """The prepared frame, or None when no frame arrived (an image of the wrong size,
@@ -192,23 +206,23 @@ class RgbdOdometry(LeafSystem):
             return np.zeros(3), 0.0, 0.0
         return omega, phi, theta
 
-    def _track(self, memory: _OdometryMemory, frame, omega: np.ndarray, dt: float) -> bool:
+    def _track(self, memory: _OdometryMemory, frame, omega: np.ndarray,
+               dt: float) -> tuple[_OdometryMemory, bool]:
         """Aligns ``frame`` to the reference and advances the chained pose ^{C_0}T_{C_k}
-        (predicted from the gyro and the last velocity when the alignment fails)."""
+        (predicted from the gyro and the last velocity when the alignment fails).
+        Returns (the new memory, whether the alignment is valid)."""
         T_C0_pred = memory.T_C0_Ck @ np.linalg.inv(self._propagated_step(memory, omega, dt))
         if not self.params.gyro_initial_guess:
             T_C0_pred = memory.T_C0_Ck
         if frame is None:
-            memory.T_C0_Ck = T_C0_pred
-            return False
+            return replace(memory, T_C0_Ck=T_C0_pred), False
         guess = np.linalg.inv(T_C0_pred) @ memory.T_C0_Cref
         result = estimate_motion_prepared(memory.reference, frame, self.params.dense, guess)
-        memory.T_C0_Ck = (memory.T_C0_Cref @ np.linalg.inv(result.T_cur_ref) if result.valid
-                          else T_C0_pred)
+        T_C0_Ck = memory.T_C0_Cref @ np.linalg.inv(result.T_cur_ref) if result.valid else T_C0_pred
         if result.valid or frame.usable_as_reference():
             # a frame without depth or texture is no reference: keep aligning to the last one
-            memory.reference, memory.T_C0_Cref = frame, memory.T_C0_Ck
-        return result.valid
+            return replace(memory, T_C0_Ck=T_C0_Ck, reference=frame, T_C0_Cref=T_C0_Ck), result.valid
+        return replace(memory, T_C0_Ck=T_C0_Ck), result.valid
 
     def _bridged_velocity(self, context, v_H: np.ndarray, since: float, dt: float, phi, theta):
         """The velocity output while frames fail: IMU-propagated, then decaying."""
@@ -226,10 +240,9 @@ class RgbdOdometry(LeafSystem):
         T[:3, 3] = -T[:3, :3] @ (memory.v_C_valid * dt)
         return T
 
-    def _filter_pose(self, memory: _OdometryMemory, dt: float) -> None:
+    def _filter_pose(self, memory: _OdometryMemory, dt: float) -> _OdometryMemory:
         """1-euro filtering of the chained pose (position on R^3, orientation on SO(3))."""
         p, R = memory.T_C0_Ck[:3, 3], memory.T_C0_Ck[:3, :3]
-        memory.p_hat, memory.dp_hat = one_euro_vector(p, memory.p_hat, memory.dp_hat, dt,
-                                                      self.params.position_filter)
-        memory.R_hat, memory.w_hat = one_euro_rotation(R, memory.R_hat, memory.w_hat, dt,
-                                                       self.params.rotation_filter)
+        p_hat, dp_hat = one_euro_vector(p, memory.p_hat, memory.dp_hat, dt, self.params.position_filter)
+        R_hat, w_hat = one_euro_rotation(R, memory.R_hat, memory.w_hat, dt, self.params.rotation_filter)
+        return replace(memory, p_hat=p_hat, dp_hat=dp_hat, R_hat=R_hat, w_hat=w_hat)

@@ -144,6 +144,19 @@ def test_initial_guess_and_prepared_frames(camera, pairs):
     assert tracked.valid and np.allclose(tracked.T_cur_ref, plain.T_cur_ref, atol=1e-9)
 
 
+def test_full_resolution_with_more_points_than_one_remap(camera, pairs):
+    """Input resolution, every pixel above min_gradient: more reference points per level
+    than one OpenCV remap call takes."""
+    g0, d0, g1, d1, T_true = pairs["north_wall"]
+    params = DenseOdometryParams(finest_level=0, max_pixels_per_level=10**6)
+    reference = prepare_frame(g0, d0, camera.K, params)
+    assert reference.reference_level(0).size > 32766
+    result = estimate_motion_prepared(reference, prepare_frame(g1, d1, camera.K, params), params)
+    assert result.valid, result.reason
+    trans, rot = _errors(result.T_cur_ref, T_true)
+    assert trans < 0.002 and rot < 0.1, (trans, rot)
+
+
 def test_identity_on_identical_frames(camera, pairs):
     g0, d0, *_ = pairs["obstacle"]
     result = estimate_motion(g0, d0, g0, camera.K, current_depth=d0)
@@ -234,6 +247,20 @@ def test_student_t_weights_and_scale():
     sigma = student_t_scale(r, nu, sigma0=5.0, tol=1e-9, max_iterations=500)
     assert sigma**2 == pytest.approx(np.mean(student_t_weights(r, sigma, nu) * r**2), rel=1e-6)
     assert sigma == pytest.approx(4.0, rel=0.1)  # the scale of the generating distribution
+
+
+@pytest.mark.parametrize("start", [0.01, 0.3, 3.0, 100.0])
+def test_student_t_scale_from_far_starts(start):
+    """The same fixed point from any start (Newton steps, safeguarded), also with
+    zero-padded residuals counted by ``count``."""
+    nu = 5.0
+    r = (np.random.default_rng(2).standard_t(nu, 4000) * 6.0).astype(np.float32)
+    sigma = student_t_scale(r, nu, sigma0=6.0, tol=1e-6, max_iterations=200)
+    assert student_t_scale(r, nu, sigma0=6.0 * start, tol=1e-6, max_iterations=200) == pytest.approx(sigma, rel=1e-5)
+    padded = np.concatenate([r, np.zeros(1000, np.float32)])
+    assert student_t_scale(padded, nu, sigma0=6.0 * start, tol=1e-6, max_iterations=200, count=r.size) \
+        == pytest.approx(sigma, rel=1e-5)
+    assert student_t_scale(np.zeros(100, np.float32), nu, sigma0=6.0 * start) == pytest.approx(1e-3)  # min_scale
 
 
 def test_se3_exp():

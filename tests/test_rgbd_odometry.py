@@ -2,6 +2,8 @@
 a textured plane: a known camera translation becomes the right ^H v_hat_Q (lever arm
 and attitude included), and bad frames are flagged, counted and never NaN."""
 
+import copy
+
 import cv2
 import numpy as np
 import pytest
@@ -123,3 +125,25 @@ def test_long_outage_decays_to_zero():
         out = rig.step(_frame(0.0), depth_value=np.nan)
     assert np.linalg.norm(out["v_hat"]) < SPEED * np.exp(-3.0)
     assert out["odometry_failures"][0] == 90
+
+
+def test_memory_is_replaced_never_mutated():
+    """Each frame sets a new memory and leaves the previous one (and its arrays) as it
+    was: what makes sharing it between copies of the State, instead of deep-copying the
+    reference pyramid, safe."""
+    rig = Rig()
+    snapshots = []
+    for k in range(8):
+        rig.step(_frame(k * 1.0))
+        memory = rig.context.get_abstract_state(0).get_value()
+        fields = {name: np.copy(value) if isinstance(value, np.ndarray) else value
+                  for name, value in vars(memory).items()}
+        snapshots.append((memory, fields))
+    assert len({id(memory) for memory, _ in snapshots}) == len(snapshots)
+    for memory, fields in snapshots:
+        for name, value in vars(memory).items():
+            if isinstance(value, np.ndarray):
+                np.testing.assert_array_equal(value, fields[name], err_msg=name)
+            else:
+                assert value is fields[name], name
+    assert copy.deepcopy(memory) is memory
