@@ -32,6 +32,7 @@ from systems.camera_velocity import v_Ck_from_camera_poses, v_H_from_v_Q, v_Q_fr
 from systems.dense_odometry import DenseOdometryParams, estimate_motion_prepared, prepare_frame
 from systems.frames import so3_exp
 from systems.one_euro_filter import OneEuroParams, one_euro_rotation, one_euro_vector
+from systems.shared_value import SharedValue
 
 GRAVITY = 9.81  # m/s^2
 
@@ -73,10 +74,9 @@ class _OdometryMemory:
     Immutable: each frame builds a new memory with ``dataclasses.replace`` and sets it
     into the state; no field, array or frame of an existing memory is ever changed
     (the reference ``PreparedFrame`` only fills its caches, which depend on the frame
-    alone). Sharing one memory between copies of a State is therefore safe, and
-    ``__deepcopy__`` returns the memory itself: Drake deep-copies Python abstract state
-    whenever it copies a State (several times per frame), which would otherwise copy
-    the reference frame's pyramid each time.
+    alone). Sharing one memory between copies of a State is therefore safe: it is held
+    in a ``SharedValue``, so Drake's copies of the State (twice per frame) do not copy
+    the reference frame's pyramid.
     """
 
     reference: object = None  # PreparedFrame the next frame is aligned to
@@ -89,9 +89,6 @@ class _OdometryMemory:
     t_last: float = 0.0  # time of the previous frame [s]
     t_valid: float = 0.0  # time of the last valid frame [s]
     v_C_valid: np.ndarray = field(default_factory=lambda: np.zeros(3))  # last valid ^{C_k} v_hat_{C_k}
-
-    def __deepcopy__(self, memo):
-        return self  # never mutated (see above)
 
 
 # discrete state layout: ^H v_hat_Q (3), valid flag, failure count
@@ -136,7 +133,7 @@ class RgbdOdometry(LeafSystem):
         self._omega = self.DeclareVectorInputPort("omega_hat", 3)
         self._attitude = self.DeclareVectorInputPort("phi_theta_hat", 2)
         self._a_m = self.DeclareVectorInputPort("a_m", 3)
-        self._memory = self.DeclareAbstractState(AbstractValue.Make(_OdometryMemory()))
+        self._memory = self.DeclareAbstractState(AbstractValue.Make(SharedValue(_OdometryMemory())))
         self._estimate = self.DeclareDiscreteState(5)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, offset_s, self._on_frame)
         for name, rows in (("v_hat", _V), ("valid", slice(_VALID, _VALID + 1)),
@@ -158,9 +155,10 @@ class RgbdOdometry(LeafSystem):
         return T
 
     def _on_frame(self, context, state):
-        memory = context.get_abstract_state(int(self._memory)).get_value()
+        memory = context.get_abstract_state(int(self._memory)).get_value().value
         estimate = state.get_mutable_discrete_state(int(self._estimate)).get_mutable_value()
-        state.get_mutable_abstract_state(int(self._memory)).set_value(self._next_memory(context, memory, estimate))
+        next_memory = self._next_memory(context, memory, estimate)
+        state.get_mutable_abstract_state(int(self._memory)).set_value(SharedValue(next_memory))
 
     def _next_memory(self, context, memory: _OdometryMemory, estimate: np.ndarray) -> _OdometryMemory:
         """The memory after this frame, a new object (``memory`` is left unchanged);

@@ -1,5 +1,5 @@
-"""The simulation benchmark's stage table (analysis/bench_sim.py), on stubbed runs and
-one real, very short stage."""
+"""The simulation benchmark (analysis/bench_sim.py): the stage table's bookkeeping with
+stand-in stage runs of known cost, and one real, very short stage and profile."""
 
 import json
 

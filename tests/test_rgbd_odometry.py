@@ -135,7 +135,8 @@ def test_memory_is_replaced_never_mutated():
     snapshots = []
     for k in range(8):
         rig.step(_frame(k * 1.0))
-        memory = rig.context.get_abstract_state(0).get_value()
+        held = rig.context.get_abstract_state(0).get_value()
+        memory = held.value
         fields = {name: np.copy(value) if isinstance(value, np.ndarray) else value
                   for name, value in vars(memory).items()}
         snapshots.append((memory, fields))
@@ -146,4 +147,4 @@ def test_memory_is_replaced_never_mutated():
                 np.testing.assert_array_equal(value, fields[name], err_msg=name)
             else:
                 assert value is fields[name], name
-    assert copy.deepcopy(memory) is memory
+    assert copy.deepcopy(held) is held and held.value is memory
