@@ -13,11 +13,12 @@ from systems.flight_supervisor import FlightMode  # noqa: E402
 from uavdiagram.metrics import estimated_distance, true_distance  # noqa: E402
 
 ESTIMATED, TRUE, COMMANDED = "tab:blue", "tab:red", "tab:green"
-_MODE_SHADE = {FlightMode.TAKEOFF: "#fff2cc", FlightMode.LANDING: "#e1d5e7"}
+_MODE_SHADE = {FlightMode.TAKEOFF: "#fff2cc", FlightMode.LANDING: "#e1d5e7",
+               FlightMode.HOLD: "#f8cecc", FlightMode.FAILSAFE_LANDING: "#e6b8b7"}
 
 
 def _shade_modes(ax, signals) -> None:
-    """Background bands for take-off and landing."""
+    """Background bands for take-off, landing and the failsafe modes."""
     mode = signals["mode"]
     m = mode.data[:, 0]
     for value, colour in _MODE_SHADE.items():

@@ -6,6 +6,31 @@ describing them. This block sequences the flight:
     ON_GROUND --(takeoff_time_s)--> TAKEOFF --(height reached)--> FLYING
     FLYING --(landing_time_s)--> LANDING --(touch-down detected)--> LANDED
 
+and, beyond the paper, acts on the health of the velocity estimate (a flight stack's
+failsafe, e.g. PX4's fall-back from velocity control to landing when its estimate is
+lost). The estimate is untrusted when its 1-sigma error ``sigma_v`` exceeds
+``max_velocity_sigma_mps`` or it is not finite:
+
+    FLYING --(untrusted)--> HOLD --(trusted for resume_after_s)--> FLYING
+    HOLD --(hold_timeout_s, or landing_time_s)--> FAILSAFE_LANDING --(touch-down, or the
+        time the descent needs + failsafe_touchdown_margin_s)--> LANDED
+    FAILSAFE_LANDING --(trusted for resume_after_s)--> FLYING
+
+HOLD: zero velocity reference, no yaw-rate command, no pan, the tracker's velocity
+integrators frozen (``failsafe`` = FAILSAFE_HOLD): the tracker brakes on the
+IMU-propagated estimate. FAILSAFE_LANDING: a slow descent, braking likewise (or, with
+``failsafe_landing_level``, the horizontal velocity loop off and the attitude held level:
+``failsafe`` = FAILSAFE_LEVEL); when the estimate is trusted again before the touch-down
+the operator gets the vehicle back (a blind landing would land on whatever is below, e.g.
+a desk). Level is what a flight stack does without a velocity estimate; braking is the
+default because the IMU-propagated estimate, bias-corrected from the odometry, drifts
+less than the level attitude does (the attitude estimate's tilt error times g), and
+keeps braking once the odometry is back (measured: ``analysis/fault_table.py``, README).
+A scheduled LANDING goes on when the estimate is lost (close to the floor the camera
+often is): level (FAILSAFE_LEVEL) while it is untrusted, so that a drifting estimate does
+not push the vehicle sideways at touch-down. Take-off is not guarded: it integrates the
+vertical estimate for a few seconds before any of this applies.
+
 With no altitude sensor onboard, the height gained during take-off is the integral
 of the estimated vertical velocity (valid for the few seconds of a take-off, Sec. III);
 touch-down is declared when, while descending is commanded, the estimated vertical
@@ -22,6 +47,8 @@ import math
 
 from pydrake.systems.framework import LeafSystem
 
+from systems.velocity_tracker import FAILSAFE_HOLD, FAILSAFE_LEVEL, FAILSAFE_NONE
+
 
 class FlightMode(IntEnum):
     ON_GROUND = 0
@@ -29,6 +56,13 @@ class FlightMode(IntEnum):
     FLYING = 2
     LANDING = 3
     LANDED = 4
+    HOLD = 5
+    FAILSAFE_LANDING = 6
+
+
+#: modes in which the vehicle is in the air under the supervisor's control
+AIRBORNE_MODES = (FlightMode.TAKEOFF, FlightMode.FLYING, FlightMode.LANDING, FlightMode.HOLD,
+                  FlightMode.FAILSAFE_LANDING)
 
 
 @dataclass
@@ -64,8 +98,35 @@ class SupervisorParams:
     the yaw gathered during the ramp, -(A / omega) cos(omega t_0), cancels the offset
     +(A / omega) cos(omega t_0) of the steady swing that follows."""
 
+    max_velocity_sigma_mps: Optional[float] = 0.05
+    """HOLD when the velocity estimate's 1-sigma error exceeds this [m/s] (None: no
+    failsafe). With the odometry's defaults it is reached ~1 s after the last trusted
+    frame; a short outage is flown through on the IMU-propagated estimate."""
+    resume_after_s: float = 0.3
+    """HOLD returns to FLYING once the estimate has been trusted this long [s]."""
+    hold_timeout_s: float = 3.0
+    """FAILSAFE_LANDING after this long in HOLD [s]."""
+    failsafe_landing_speed_mps: float = 0.2
+    """Descent speed of the failsafe landing [m/s]."""
+    failsafe_touchdown_margin_s: float = 1.0
+    """A failsafe landing ends (LANDED, disarmed) at the latest this long after the time
+    the descent from the take-off height needs [s]: the IMU-propagated vertical estimate
+    may miss the touch-down (the impact saturates the accelerometer), and the vehicle
+    must not push on the floor, or bounce off it, on a drifting estimate."""
+    failsafe_landing_level: bool = False
+    """FAILSAFE_LANDING with the horizontal velocity loop off, the attitude held level
+    (True), or still braking on the IMU-propagated estimate as in HOLD (False)."""
+
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
+        if self.max_velocity_sigma_mps is not None and not (
+                math.isfinite(self.max_velocity_sigma_mps) and self.max_velocity_sigma_mps > 0):
+            raise ValueError("supervisor.max_velocity_sigma_mps must be positive (or null: no "
+                             f"failsafe), got {self.max_velocity_sigma_mps!r}")
+        for name in ("resume_after_s", "hold_timeout_s", "failsafe_landing_speed_mps",
+                     "failsafe_touchdown_margin_s"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"supervisor.{name} must be positive, got {getattr(self, name)!r}")
         if self.takeoff_height_m <= self.ground_clearance_m:
             raise ValueError("supervisor.takeoff_height_m must exceed ground_clearance_m")
         for name in ("period_s", "takeoff_speed_mps", "landing_speed_mps", "touchdown_speed_mps",
@@ -83,8 +144,12 @@ _MIN_CLIMB_MPS = 0.05
 #: the take-off ends this close to the target height [m]
 _TAKEOFF_TOLERANCE_M = 0.02
 
-# state: mode, height gained [m], time spent stopped while landing [s], time in mode [s]
-_MODE, _HEIGHT, _STOPPED, _IN_MODE = range(4)
+#: the ``failsafe`` output (what the operator's cues show) in the failsafe modes
+_OPERATOR_FAILSAFE = {FlightMode.HOLD: 1.0, FlightMode.FAILSAFE_LANDING: 2.0}
+
+# state: mode, height gained [m], time spent stopped while landing [s], time in mode [s],
+# time the velocity estimate has been trusted in a row [s]
+_MODE, _HEIGHT, _STOPPED, _IN_MODE, _TRUSTED = range(5)
 
 
 class FlightSupervisor(LeafSystem):
@@ -97,6 +162,7 @@ class FlightSupervisor(LeafSystem):
         - v_command
         - psi_dot_command
         - v_hat
+        - sigma_v
         output_ports:
         - v_r
         - psi_dot_r
@@ -104,25 +170,35 @@ class FlightSupervisor(LeafSystem):
         - mode
         - flying
         - pan_gate
+        - failsafe
+        - tracker_failsafe
 
     ``v_command``/``psi_dot_command``: the operator's (or reference generator's)
-    ^H v and psi_dot; ``v_hat``: ^H v_hat_Q. ``enable`` arms the tracker; ``mode`` is a
+    ^H v and psi_dot; ``v_hat``: ^H v_hat_Q; ``sigma_v``: its 1-sigma error [m/s] (the
+    velocity source's health). ``enable`` arms the tracker; ``mode`` is a
     :class:`FlightMode`; ``flying`` is 1 in FLYING; ``pan_gate`` ramps from 0 to 1 over
     ``pan_ramp_s`` in FLYING and is 0 otherwise (it gates the pan-scanning, which the
-    vehicle only flies then). All outputs are sampled in the update (no feedthrough).
+    vehicle only flies then); ``failsafe``: what the operator is told (0, 1 in HOLD, 2 in
+    FAILSAFE_LANDING); ``tracker_failsafe``: the tracker's ``failsafe`` input
+    (FAILSAFE_NONE, FAILSAFE_HOLD or FAILSAFE_LEVEL). All outputs are sampled in the
+    update (no feedthrough).
     """
 
     def __init__(self, params: SupervisorParams):
         super().__init__()
         params.validate()
         self.params = params
+        #: the longest a failsafe landing lasts [s] (``failsafe_touchdown_margin_s``)
+        self._failsafe_descent_s = ((params.takeoff_height_m - params.ground_clearance_m)
+                                    / params.failsafe_landing_speed_mps + params.failsafe_touchdown_margin_s)
         self._v_cmd = self.DeclareVectorInputPort("v_command", 3)
         self._psi_dot_cmd = self.DeclareVectorInputPort("psi_dot_command", 1)
         self._v_hat = self.DeclareVectorInputPort("v_hat", 3)
-        self._internal = int(self.DeclareDiscreteState(4))
+        self._sigma_v = self.DeclareVectorInputPort("sigma_v", 1)
+        self._internal = int(self.DeclareDiscreteState(5))
         self._outputs = []
         for name, size in (("v_r", 3), ("psi_dot_r", 1), ("enable", 1), ("mode", 1), ("flying", 1),
-                           ("pan_gate", 1)):
+                           ("pan_gate", 1), ("failsafe", 1), ("tracker_failsafe", 1)):
             index = self.DeclareDiscreteState(size)
             self.DeclareStateOutputPort(name, index)
             self._outputs.append(int(index))
@@ -135,10 +211,28 @@ class FlightSupervisor(LeafSystem):
         remaining = p.takeoff_height_m - p.ground_clearance_m - height
         return [0.0, 0.0, -min(p.takeoff_speed_mps, max(_MIN_CLIMB_MPS, remaining))]
 
-    def _next_mode(self, x: list, t: float, v_z_hat: float) -> FlightMode:
+    def trusted(self, v_hat, sigma_v: float) -> bool:
+        """Whether the velocity estimate may be flown on (module docstring)."""
+        limit = self.params.max_velocity_sigma_mps
+        if limit is None:
+            return True
+        return all(math.isfinite(v) for v in v_hat) and math.isfinite(sigma_v) and sigma_v <= limit
+
+    def _touched_down(self, x: list, v_z_hat: float) -> bool:
+        """Landing: whether the vehicle has stayed stopped for ``touchdown_time_s``."""
+        p, dt = self.params, self.params.period_s
+        # a NaN estimate fails the comparison: a lost estimate is no evidence of rest
+        stopped = abs(v_z_hat) < p.touchdown_speed_mps and x[_IN_MODE] > 1.0
+        x[_STOPPED] = x[_STOPPED] + dt if stopped else 0.0
+        return x[_STOPPED] >= p.touchdown_time_s
+
+    def _next_mode(self, x: list, t: float, v_hat, trusted: bool) -> FlightMode:
         """Advances the mode machine by one period; updates the internal state x."""
         p, dt = self.params, self.params.period_s
+        v_z_hat = v_hat[2]
         mode = FlightMode(int(x[_MODE]))
+        landing_due = p.landing_time_s is not None and t >= p.landing_time_s
+        x[_TRUSTED] = x[_TRUSTED] + dt if trusted else 0.0
         new_mode = mode
         if mode == FlightMode.ON_GROUND and t >= p.takeoff_time_s:
             new_mode = FlightMode.TAKEOFF
@@ -147,24 +241,45 @@ class FlightSupervisor(LeafSystem):
                 x[_HEIGHT] -= v_z_hat * dt
             if x[_HEIGHT] >= p.takeoff_height_m - p.ground_clearance_m - _TAKEOFF_TOLERANCE_M:
                 new_mode = FlightMode.FLYING
-        elif mode == FlightMode.FLYING and p.landing_time_s is not None and t >= p.landing_time_s:
+        elif mode == FlightMode.FLYING and landing_due:
             new_mode = FlightMode.LANDING
-        elif mode == FlightMode.LANDING:
-            # a NaN estimate fails the comparison: a lost estimate is no evidence of rest
-            stopped = abs(v_z_hat) < p.touchdown_speed_mps and x[_IN_MODE] > 1.0
-            x[_STOPPED] = x[_STOPPED] + dt if stopped else 0.0
-            if x[_STOPPED] >= p.touchdown_time_s:
-                new_mode = FlightMode.LANDED
-        x[_IN_MODE] = 0.0 if new_mode != mode else x[_IN_MODE] + dt
+        elif mode == FlightMode.FLYING and not trusted:
+            new_mode = FlightMode.HOLD
+        elif mode == FlightMode.HOLD:
+            if landing_due or x[_IN_MODE] >= p.hold_timeout_s:
+                new_mode = FlightMode.FAILSAFE_LANDING
+            elif x[_TRUSTED] >= p.resume_after_s:
+                new_mode = FlightMode.FLYING
+        elif mode == FlightMode.FAILSAFE_LANDING and not landing_due and x[_TRUSTED] >= p.resume_after_s:
+            new_mode = FlightMode.FLYING
+        elif mode in (FlightMode.LANDING, FlightMode.FAILSAFE_LANDING) and self._touched_down(x, v_z_hat):
+            new_mode = FlightMode.LANDED
+        elif mode == FlightMode.FAILSAFE_LANDING and x[_IN_MODE] >= self._failsafe_descent_s:
+            new_mode = FlightMode.LANDED
+        if new_mode != mode:
+            x[_IN_MODE], x[_STOPPED] = 0.0, 0.0
+        else:
+            x[_IN_MODE] += dt
         x[_MODE] = float(new_mode)
         return new_mode
+
+    def _tracker_failsafe(self, mode: FlightMode) -> float:
+        """The ``tracker_failsafe`` output in ``mode`` (the tracker's FAILSAFE_* values)."""
+        if mode == FlightMode.HOLD or (mode == FlightMode.FAILSAFE_LANDING
+                                       and not self.params.failsafe_landing_level):
+            return FAILSAFE_HOLD
+        return FAILSAFE_LEVEL if mode == FlightMode.FAILSAFE_LANDING else FAILSAFE_NONE
 
     def _update(self, context, discrete_state):
         # the handler's discrete_state starts as a copy of the current state
         internal = discrete_state.get_mutable_value(self._internal)
         x = internal.tolist()
-        v_z_hat = float(self._v_hat.Eval(context)[2])
-        mode = self._next_mode(x, context.get_time(), v_z_hat)
+        v_hat = self._v_hat.Eval(context).tolist()
+        trusted = self.trusted(v_hat, float(self._sigma_v.Eval(context)[0]))
+        mode = self._next_mode(x, context.get_time(), v_hat, trusted)
+        tracker_failsafe = self._tracker_failsafe(mode)
+        if mode == FlightMode.LANDING and not trusted:
+            tracker_failsafe = FAILSAFE_LEVEL
         v_r, psi_dot_r = [0.0, 0.0, 0.0], [0.0]
         if mode == FlightMode.FLYING:
             v_r, psi_dot_r = self._v_cmd.Eval(context), self._psi_dot_cmd.Eval(context)
@@ -172,11 +287,14 @@ class FlightSupervisor(LeafSystem):
             v_r = self._takeoff_velocity(x[_HEIGHT])
         elif mode == FlightMode.LANDING:
             v_r = [0.0, 0.0, self.params.landing_speed_mps]
-        armed = mode in (FlightMode.TAKEOFF, FlightMode.FLYING, FlightMode.LANDING)
+        elif mode == FlightMode.FAILSAFE_LANDING:
+            v_r = [0.0, 0.0, self.params.failsafe_landing_speed_mps]
+        armed = mode in AIRBORNE_MODES
         internal[:] = x
         flying = 1.0 if mode == FlightMode.FLYING else 0.0
         ramp = self.params.pan_ramp_s
         pan_gate = flying * (min(1.0, x[_IN_MODE] / ramp) if ramp else 1.0)
         for index, value in zip(self._outputs, (v_r, psi_dot_r, 1.0 if armed else 0.0, float(mode),
-                                                flying, pan_gate)):
+                                                flying, pan_gate, _OPERATOR_FAILSAFE.get(mode, 0.0),
+                                                tracker_failsafe)):
             discrete_state.get_mutable_value(index)[:] = value

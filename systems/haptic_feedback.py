@@ -57,7 +57,22 @@ its norm at the omega.6's 12 N; this block outputs the commanded force.
 Bad input (``input_fault`` bits): FAULT_HANDLE (1) non-finite q or q_dot -> tau = 0 (no
 force can be computed safely); FAULT_VELOCITY (2) non-finite v_hat or alpha ->
 q_tilde_x = q_x, q_tilde_z = q_z (velocity cue off; damping and centring remain);
-FAULT_YAW_RATE (4) non-finite psi_dot_hat or psi_bar_s_dot -> q_tilde_psi = q_y.
+FAULT_YAW_RATE (4) non-finite psi_dot_hat or psi_bar_s_dot -> q_tilde_psi = q_y;
+FAULT_FAILSAFE (8) non-finite failsafe -> taken as 0 (no failsafe cue).
+
+Failsafe cue
+------------
+The optional ``failsafe`` input is the flight supervisor's (0 none, 1 HOLD, 2
+FAILSAFE_LANDING: the velocity estimate is lost). While it is > 0.5 the vehicle ignores
+the handle, so the velocity/yaw cue is off (q_tilde = q: damping and centring remain)
+and the operator feels a distinct vibration instead:
+
+    tau += A sin(2 pi f t) e_x    while  t mod T_p < T_on
+
+(``failsafe_vibration_N`` A, ``failsafe_vibration_hz`` f, pulses of
+``failsafe_pulse_on_s`` T_on every ``failsafe_pulse_period_s`` T_p), phased on the
+absolute time t, so the block stays stateless; tau then depends on time as well as on
+the inputs.
 
 The system is a ``TemplateSystem`` with AutoDiff-safe maths, so Drake's ``Linearize``
 applies.
@@ -74,10 +89,10 @@ from pydrake.systems.framework import LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from systems.reference_generator import ReferenceGeneratorParams
-from systems.scalar_math import is_finite, math_for
+from systems.scalar_math import is_finite, math_for, value_of
 
 #: Bits of the ``input_fault`` output.
-FAULT_HANDLE, FAULT_VELOCITY, FAULT_YAW_RATE = 1, 2, 4
+FAULT_HANDLE, FAULT_VELOCITY, FAULT_YAW_RATE, FAULT_FAILSAFE = 1, 2, 4, 8
 
 _DEFAULT_COMMAND_MAP = ReferenceGeneratorParams()
 
@@ -108,6 +123,16 @@ class HapticFeedbackParams:
     max_damping_Ns_per_m: float = 30.0
     """Largest damping the device renders: B must not exceed it, per axis [N s/m]
     (omega.6, CHAI3D device table)."""
+    failsafe_vibration_N: float = 1.5
+    """Amplitude of the failsafe vibration along D x [N]: clearly felt, small next to
+    the 12 N the device renders."""
+    failsafe_vibration_hz: float = 25.0
+    """Frequency of the failsafe vibration [Hz]; must stay well below the Nyquist rate of
+    the device clock (250 Hz at 500 Hz): 25 Hz is 20 samples a cycle."""
+    failsafe_pulse_on_s: float = 0.25
+    """Duration of a vibration pulse [s], at most ``failsafe_pulse_period_s``."""
+    failsafe_pulse_period_s: float = 1.0
+    """Period of the vibration pulses [s]: a pulse starts at every multiple of it."""
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
@@ -131,6 +156,14 @@ class HapticFeedbackParams:
         if any(b > self.max_damping_Ns_per_m for b in self.B):
             raise ValueError("haptic_feedback.B exceeds max_damping_Ns_per_m "
                              f"({self.max_damping_Ns_per_m} N s/m)")
+        for name in ("failsafe_vibration_N", "failsafe_vibration_hz", "failsafe_pulse_on_s",
+                     "failsafe_pulse_period_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"haptic_feedback.{name} must be finite and > 0, got {value}")
+        if self.failsafe_pulse_on_s > self.failsafe_pulse_period_s:
+            raise ValueError("haptic_feedback.failsafe_pulse_on_s exceeds failsafe_pulse_period_s "
+                             f"({self.failsafe_pulse_period_s} s)")
 
 
 #: Output ports and sizes, in the order of the stored vector (sampled mode).
@@ -153,6 +186,7 @@ def HapticFeedback_(T):
             - psi_dot_hat
             - alpha
             - psi_bar_s_dot
+            - failsafe
             output_ports:
             - tau
             - q_tilde
@@ -161,12 +195,15 @@ def HapticFeedback_(T):
         ``q`` [m], ``q_dot`` [m/s]: handle position and velocity in D; ``v_hat``:
         ^H v_hat_Q of eq. 13 [m/s]; ``psi_dot_hat``: yaw-rate estimate from the IMU
         [rad/s]; ``alpha`` [rad] and ``psi_bar_s_dot`` [rad/s]: from the reference
-        generator (the same alpha as eq. 2 used). ``tau``: control force of eq. 15 in D
-        [N] (unsaturated; the device saturates it); ``q_tilde``: (q_tilde_x,
-        q_tilde_psi, q_tilde_z) of eqs. 16-18 [m]; ``input_fault``: sum of the FAULT_*
-        bits of the inputs that are non-finite now. Direct feedthrough (one computation
-        per input change for all ports) if ``period_s`` is 0, else zero-order hold from
-        the discrete state.
+        generator (the same alpha as eq. 2 used); ``failsafe`` (optional, unconnected
+        = 0): the supervisor's failsafe state (0 none, 1 HOLD, 2 FAILSAFE_LANDING), > 0.5
+        turns the cue off and adds the vibration pulses (module docstring). ``tau``:
+        control force of eq. 15 in D [N] (unsaturated; the device saturates it), plus
+        the vibration; ``q_tilde``: (q_tilde_x, q_tilde_psi, q_tilde_z) of eqs. 16-18
+        [m] (q in a failsafe); ``input_fault``: sum of the FAULT_* bits of the inputs
+        that are non-finite now. Direct feedthrough (one computation per change of the
+        inputs or the time, for all ports) if ``period_s`` is 0, else zero-order hold
+        from the discrete state.
 
         ``k_v`` [1/s] and ``k_psi`` [rad/(s m)] must be the reference generator's (eqs.
         2-3): q_tilde is the handle position that commands the estimated motion.
@@ -190,6 +227,7 @@ def HapticFeedback_(T):
             self._psi_dot_hat = self.DeclareVectorInputPort("psi_dot_hat", 1)
             self._alpha = self.DeclareVectorInputPort("alpha", 1)
             self._psi_bar_s_dot = self.DeclareVectorInputPort("psi_bar_s_dot", 1)
+            self._failsafe = self.DeclareVectorInputPort("failsafe", 1)
             if params.period_s > 0:
                 self.DeclareDiscreteState(7)  # tau, q_tilde, input_fault (rest: all zero)
                 self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, 0.0, self._update)
@@ -199,7 +237,7 @@ def HapticFeedback_(T):
                 self._now = self.DeclareCacheEntry(
                     "tau, q_tilde, input_fault (eqs. 15-18)",
                     ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_now),
-                    prerequisites_of_calc={self.all_input_ports_ticket()})
+                    prerequisites_of_calc={self.all_input_ports_ticket(), self.time_ticket()})
                 self._stored = self._now.Eval
                 prerequisites = {self._now.ticket()}
             start = 0
@@ -219,19 +257,36 @@ def HapticFeedback_(T):
             q_z = v_hat[2] / self.k_v                                                # (18)
             return [q_x, q_psi, q_z]
 
+        def failsafe_vibration(self, t):
+            """The failsafe cue's force along D x at time t [N]: A sin(2 pi f t) inside a
+            pulse (t mod T_p < T_on), else 0."""
+            p = self.params
+            if math.fmod(value_of(t), p.failsafe_pulse_period_s) >= p.failsafe_pulse_on_s:
+                return 0.0 * t
+            return p.failsafe_vibration_N * self._math.sin(2 * math.pi * p.failsafe_vibration_hz * t)
+
+        def _read_failsafe(self, context):
+            """(failsafe on, FAULT_FAILSAFE or 0); unconnected or non-finite is off."""
+            if not self._failsafe.HasValue(context):
+                return False, 0
+            failsafe = self._failsafe.Eval(context)[0]
+            if not is_finite([failsafe]):
+                return False, FAULT_FAILSAFE
+            return value_of(failsafe) > 0.5, 0
+
         def _compute(self, context):
             """tau, q_tilde and the fault bits as one list (the stored vector)."""
             p = self.params
-            fault = 0
             q = self._q.Eval(context).tolist()
             q_dot = self._q_dot.Eval(context).tolist()
             v_hat = self._v_hat.Eval(context).tolist()
             psi_dot_hat = self._psi_dot_hat.Eval(context)[0]
             alpha = self._alpha.Eval(context)[0]
             psi_bar_s_dot = self._psi_bar_s_dot.Eval(context)[0]
+            failsafe, fault = self._read_failsafe(context)
             if not is_finite(q + q_dot):
                 zero = [0.0 * context.get_time()] * 3
-                return zero + zero + [0.0 * context.get_time() + FAULT_HANDLE]
+                return zero + zero + [0.0 * context.get_time() + float(FAULT_HANDLE | fault)]
             velocity_ok = is_finite(v_hat + [alpha])
             yaw_ok = is_finite([psi_dot_hat, psi_bar_s_dot])
             if not velocity_ok:
@@ -243,8 +298,12 @@ def HapticFeedback_(T):
                 q_t[0], q_t[2] = q[0], q[2]
             if not yaw_ok:
                 q_t[1] = q[1]
+            if failsafe:
+                q_t = list(q)  # the vehicle ignores the handle: no cue
             tau = [-p.B[i] * q_dot[i] - p.K_f[i] * q[i] - p.K[i] * (q[i] - q_t[i])  # (15)
                    for i in range(3)]
+            if failsafe:
+                tau[0] = tau[0] + self.failsafe_vibration(context.get_time())
             return tau + q_t + [0.0 * q[0] + float(fault)]
 
         def _update(self, context, discrete_state):

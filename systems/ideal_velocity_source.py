@@ -48,9 +48,12 @@ class IdealVelocitySource(LeafSystem):
         - noise
         output_ports:
         - v_hat
+        - sigma_v
 
     ``body_state``: the plant's floating-body state (q_WB, p_WB, w_WB, v_WB);
-    ``noise``: unit-variance Gaussian samples (3); ``v_hat``: ^H v_hat_Q [m/s].
+    ``noise``: unit-variance Gaussian samples (3); ``v_hat``: ^H v_hat_Q [m/s];
+    ``sigma_v``: its 1-sigma error per component, the noise's standard deviation [m/s]
+    (the health output every velocity source has; this one is always healthy).
     """
 
     def __init__(self, params: IdealVelocityParams):
@@ -64,6 +67,8 @@ class IdealVelocitySource(LeafSystem):
         self._v_hat = self.DeclareDiscreteState(3)
         self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, 0.0, self._update)
         self.DeclareStateOutputPort("v_hat", self._v_hat)
+        # a state group no event changes: the constant is served from C++
+        self.DeclareStateOutputPort("sigma_v", self.DeclareDiscreteState([params.noise_std_mps]))
 
     def _update(self, context, discrete_state):
         x = self._body_state.Eval(context)

@@ -50,6 +50,11 @@ whose centre lies within ``dot_radius_px`` of the projected point) are drawn int
 held ``view``. A non-finite px, phi or theta is taken as 0, and an empty
 or wrongly sized image leaves the background only faded; each frame with any such input
 increments ``bad_inputs``.
+
+Failsafe banner: while the optional ``failsafe`` input (the flight supervisor's: 0 none,
+1 HOLD, 2 FAILSAFE_LANDING) is > 0.5, a dark red bar across the top of the view, drawn
+last, tells the operator that the velocity estimate is lost and what the vehicle does
+(``BANNER_TEXT``). A non-finite failsafe counts as a bad input and draws nothing.
 """
 
 from dataclasses import dataclass, field
@@ -65,6 +70,17 @@ from systems.camera_view import CameraView
 from systems.frames import R_HQ
 from systems.obstacle_map import PARTICLE_FIELDS, unpack_particles
 from systems.shared_value import SharedValue
+
+#: Banner text by failsafe value (1 HOLD, 2 FAILSAFE_LANDING of the flight supervisor).
+BANNER_TEXT = {1: "HOLD - velocity estimate lost", 2: "LANDING - velocity estimate lost"}
+BANNER_RGB = (139, 0, 0)
+"""Colour of the banner bar (dark red)."""
+BANNER_TEXT_RGB = (255, 255, 255)
+BANNER_HEIGHT_PX = 18
+"""Height of the banner bar across the top of the canvas [px]."""
+BANNER_FONT_SCALE = 0.45
+"""``cv2.FONT_HERSHEY_SIMPLEX`` scale of the banner text: about 12 px high, 200 px wide."""
+
 
 @dataclass
 class OperatorViewParams:
@@ -153,17 +169,20 @@ class OperatorView(LeafSystem):
         - px
         - phi_theta_hat
         - obstacle_particles
+        - failsafe
         output_ports:
         - view
         - bad_inputs
 
     ``color_image``: ImageRgba8U, ``width`` x ``height`` (e.g. ``RgbdSensor``'s colour);
     ``px`` (1) [px, + = draw the frame to the right]; ``phi_theta_hat`` (2) [rad];
-    ``obstacle_particles`` (5 ``n_particles``, ``ObstacleMap.particles``). Unconnected
-    ``px``/``phi_theta_hat``/``obstacle_particles`` count as 0 / 0 / none; an unconnected
-    image counts as a bad input. Outputs are held between updates: ``view`` (ImageRgba8U
-    of the canvas, alpha 255) and ``bad_inputs`` (count of frames with an unusable input).
-    Updated by a periodic unrestricted update (``period_s``, ``offset_s``).
+    ``obstacle_particles`` (5 ``n_particles``, ``ObstacleMap.particles``); ``failsafe``
+    (1): the supervisor's failsafe state, > 0.5 draws the banner (1 HOLD, 2 LANDING).
+    Unconnected ``px``/``phi_theta_hat``/``obstacle_particles``/``failsafe`` count as 0 /
+    0 / none / 0; an unconnected image counts as a bad input. Outputs are held between
+    updates: ``view`` (ImageRgba8U of the canvas, alpha 255) and ``bad_inputs`` (count of
+    frames with an unusable input). Updated by a periodic unrestricted update
+    (``period_s``, ``offset_s``).
     """
 
     def __init__(self, params: OperatorViewParams, K: np.ndarray, width: int, height: int,
@@ -204,6 +223,7 @@ class OperatorView(LeafSystem):
         self._attitude_in = self.DeclareVectorInputPort("phi_theta_hat", 2)
         self._particles_in = self.DeclareVectorInputPort(
             "obstacle_particles", len(PARTICLE_FIELDS) * self.n_particles)
+        self._failsafe_in = self.DeclareVectorInputPort("failsafe", 1)
         self._background = self.DeclareAbstractState(AbstractValue.Make(SharedValue(
             np.zeros((self.canvas_height, self.canvas_width, 3), dtype=np.float32))))
         blank = ImageRgba8U(self.canvas_width, self.canvas_height)
@@ -232,19 +252,24 @@ class OperatorView(LeafSystem):
 
     # --- inputs --------------------------------------------------------------------
     def _read_inputs(self, context):
-        """(image data or None, px, phi, theta, bad): non-finite values replaced by 0."""
+        """(image data or None, px, phi, theta, failsafe, bad): non-finite values replaced
+        by 0."""
         bad = False
-        px, phi, theta = 0.0, 0.0, 0.0
+        px, phi, theta, failsafe = 0.0, 0.0, 0.0, 0.0
         if self._px_in.HasValue(context):
             px = float(self._px_in.Eval(context)[0])
         if self._attitude_in.HasValue(context):
             phi, theta = (float(v) for v in self._attitude_in.Eval(context))
+        if self._failsafe_in.HasValue(context):
+            failsafe = float(self._failsafe_in.Eval(context)[0])
         if not np.isfinite(px):
             px, bad = 0.0, True
         if not np.isfinite(phi):
             phi, bad = 0.0, True
         if not np.isfinite(theta):
             theta, bad = 0.0, True
+        if not np.isfinite(failsafe):
+            failsafe, bad = 0.0, True
         data = None
         if self._image_in.HasValue(context):
             image = self._image_in.Eval(context)
@@ -252,12 +277,12 @@ class OperatorView(LeafSystem):
                 data = image.data
         if data is None:
             bad = True
-        return data, px, phi, theta, bad
+        return data, px, phi, theta, failsafe, bad
 
     # --- update --------------------------------------------------------------------
     def _on_frame(self, context, state):
         background_state = state.get_mutable_abstract_state(int(self._background))
-        data, px, phi, theta, bad = self._read_inputs(context)
+        data, px, phi, theta, failsafe, bad = self._read_inputs(context)
         # a new canvas each frame: the stored one is shared by every copy of the state
         background = background_state.get_value().value * np.float32(self.fade)
         if data is not None and not self._paste(background, data, px, phi, theta):
@@ -266,6 +291,8 @@ class OperatorView(LeafSystem):
         view = state.get_mutable_abstract_state(int(self._view)).get_mutable_value().mutable_data
         cv2.cvtColor(cv2.convertScaleAbs(background), cv2.COLOR_RGB2RGBA, dst=view)  # alpha 255
         self._draw_overlay(context, view, px)
+        if failsafe > 0.5:
+            self._draw_banner(view, BANNER_TEXT[2 if failsafe > 1.5 else 1])
         if bad:
             state.get_mutable_discrete_state(int(self._bad)).get_mutable_value()[0] += 1.0
 
@@ -322,3 +349,12 @@ class OperatorView(LeafSystem):
         inside &= (X >= 0) & (X < self.canvas_width) & (Y >= 0) & (Y < self.canvas_height)
         dot = np.nonzero(inside)[0]  # row-major: in drawing order, the last write wins
         rgba[Y[inside].astype(np.intp), X[inside].astype(np.intp), :3] = colors[dot]
+
+    def _draw_banner(self, rgba: np.ndarray, text: str) -> None:
+        """The failsafe banner: a ``BANNER_RGB`` bar across the top, ``text`` centred on it."""
+        cv2.rectangle(rgba, (0, 0), (self.canvas_width - 1, BANNER_HEIGHT_PX - 1),
+                      BANNER_RGB + (255,), cv2.FILLED)
+        (w, h), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, BANNER_FONT_SCALE, 1)
+        origin = (max((self.canvas_width - w) // 2, 0), (BANNER_HEIGHT_PX + h) // 2 - 1)
+        cv2.putText(rgba, text, origin, cv2.FONT_HERSHEY_SIMPLEX, BANNER_FONT_SCALE,
+                    BANNER_TEXT_RGB + (255,), 1, cv2.LINE_AA)

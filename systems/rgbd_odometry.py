@@ -1,22 +1,49 @@
-"""RGB-D visual odometry velocity estimate in the loop (paper Sec. IV, Fig. 4, eqs. 9-13).
+"""RGB-D visual odometry velocity estimate in the loop (paper Sec. IV, Fig. 4, eqs. 9-13),
+with the health of the estimate and a checked recovery after a gap.
 
 At every camera frame k:
 
 1. dense photometric odometry (Kerl, Sturm, Cremers, ref. [19]; ``dense_odometry``)
    gives the motion T_{C_k C_{k-1}} of the camera between frames, started from the
-   rotation the gyro measured (an initial guess beyond what DVO does);
+   motion predicted by the gyro rotation and the IMU-propagated velocity (an initial
+   guess beyond what DVO does);
 2. the motions are chained into the pose of C_k in C_0 (^{C_0} p_{C_k}, R_{C_k}^{C_0});
 3. position and orientation are 1-euro filtered (ref. [20]; orientation on SO(3));
 4. eq. 10 differentiates the filtered poses into ^{C_k} v_hat_{C_k}, eq. 12 removes the
    lever arm omega_hat x ^Q p_C and rotates into Q, eq. 13 rotates into H with
    phi_hat, theta_hat.
 
-Degraded sensing: when a frame fails (too few valid pixels, no texture, error rising,
-implausible motion) the pose is propagated with the gyro rotation and the last camera
-velocity, and the velocity output is propagated with the IMU, ^H v += dT (R_Q^H a_m +
-g z_H) (specific force plus gravity is the acceleration), for at most
-``max_fallback_s``; after that it decays towards zero with ``fallback_decay_s``. The
-output is flagged invalid meanwhile, every failure is counted, and no output is NaN.
+IMU propagation (between accepted frames), from the 500 Hz preintegration
+(``systems/imu_preintegration.py``: the yaw psi of H and the summed acceleration V in a
+frame that does not turn). H yaws with the vehicle, so the velocity in H turns by the
+yaw change between frames, and gains the summed acceleration R_Q^H a_m + g z_H
+(specific force plus gravity) of the interval:
+
+    ^H v_k = R_z(-(psi_k - psi_{k-1})) ^H v_{k-1} + R_z(-psi_k) (V_k - V_{k-1}) - dT b_hat
+
+with b_hat the acceleration bias in H (the accelerometer's bias and the attitude
+estimate's error times g), learnt while frames are accepted: the innovation
+e = v_odometry - v_predicted of consecutive accepted frames is -dT (b - b_hat), and
+b_hat <- b_hat - e / tau_b (``bias_time_constant_s``), from innovations that pass the
+recovery gate only (a jump of the odometry is no bias).
+
+Health. The outputs say how good v_hat is: ``valid`` (this frame was tracked and
+accepted), ``time_since_frame`` (since the last trusted frame) and ``sigma_v``, the 1-sigma
+error of each component, grown from ``sigma_odometry_mps`` while on the IMU alone by the
+accelerometer's white noise summed at the IMU rate T_imu and a residual bias:
+
+    sigma_v(s)^2 = sigma_0^2 + sigma_a^2 T_imu s + (beta s)^2,   s = time since the last trusted frame.
+
+An untrusted estimate is flagged through sigma_v (the supervisor acts on it), never
+decayed or faked.
+
+Checked recovery. A frame whose reference is older than ``max_reference_age_s`` is not
+aligned to it: it becomes the new reference at the IMU-predicted pose (a
+re-initialisation). After a failed frame, each tracked frame's unfiltered velocity (eq. 9) is
+gated against the IMU-propagated one: the squared Mahalanobis distance
+|v_odometry - v_imu|^2 / (sigma_v^2 + sigma_0^2) must stay below ``recovery_gate_chi2``
+(a wrong re-lock is rejected, counted as a failure and the pose predicted instead); the estimate is trusted again
+after ``recovery_frames`` consecutive accepted frames. No output is ever NaN.
 """
 
 from dataclasses import dataclass, field, replace
@@ -28,18 +55,18 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
-from systems.camera_velocity import v_Ck_from_camera_poses, v_H_from_v_Q, v_Q_from_v_C
+from systems.camera_velocity import (v_C_from_v_Q, v_Ck_from_camera_poses, v_H_from_camera_poses,
+                                     v_H_from_v_Q, v_Q_from_v_C)
 from systems.dense_odometry import DenseOdometryParams, estimate_motion_prepared, prepare_frame
-from systems.frames import so3_exp
+from systems.frames import so3_exp, v_Q_from_v_H
 from systems.one_euro_filter import OneEuroParams, one_euro_rotation, one_euro_vector
 from systems.shared_value import SharedValue
 
-GRAVITY = 9.81  # m/s^2
 
 
 @dataclass
 class RgbdOdometryParams:
-    """Parameters of the odometry velocity estimate (Sec. IV)."""
+    """Parameters of the odometry velocity estimate (Sec. IV) and of its health."""
 
     dense: DenseOdometryParams = field(default_factory=DenseOdometryParams)
     position_filter: OneEuroParams = field(
@@ -50,21 +77,55 @@ class RgbdOdometryParams:
         default_factory=lambda: OneEuroParams(min_cutoff_hz=4.0, beta=1.0, d_cutoff_hz=4.0))
     """1-euro filter of R_{C_k}^{C_0} on SO(3)."""
     gyro_initial_guess: bool = True
-    """Start the alignment from the motion predicted by the gyro rotation and the last
-    camera velocity (False: from the last estimated pose, i.e. no motion)."""
-    max_fallback_s: float = 1.0
-    """How long the velocity is propagated with the IMU while frames fail [s]."""
-    fallback_decay_s: float = 0.5
-    """After that, time constant of the decay of the velocity output to zero [s]."""
+    """Start the alignment from the motion predicted by the gyro rotation and the
+    IMU-propagated velocity (False: from the last estimated pose, i.e. no motion)."""
+    sigma_odometry_mps: float = 0.015
+    """sigma_0: 1-sigma error of each component of an accepted frame's velocity [m/s]
+    (the arena and office runs measure an RMS error of 0.013 m/s over the three)."""
+    accel_noise_std_mps2: float = 0.2
+    """sigma_a: the accelerometer's white noise per sample [m/s^2] (the IMU's datasheet
+    value, ``imu.accel_noise_std``), summed at the IMU rate by the preintegration."""
+    accel_bias_uncertainty_mps2: float = 0.06
+    """beta: the acceleration bias left after the online estimate [m/s^2]: mostly the
+    attitude estimate's error (0.2-0.9 deg in the arena) times g, which varies faster
+    than the estimate follows (measured: 0.03-0.08 m/s^2 horizontally)."""
+    bias_time_constant_s: float = 3.0
+    """tau_b: time constant of the online acceleration-bias estimate [s]."""
+    max_bias_mps2: float = 0.5
+    """Bound on each component of the bias estimate [m/s^2]."""
+    max_reference_age_s: float = 0.25
+    """A frame is not aligned to a reference older than this [s]: it re-initialises the
+    reference at the IMU-predicted pose instead."""
+    recovery_frames: int = 3
+    """Consecutive accepted frames after a failure before the estimate is trusted."""
+    recovery_gate_chi2: float = 16.27
+    """Gate on the squared Mahalanobis distance of a recovering frame's velocity from the
+    IMU-propagated one (chi-square, 3 degrees of freedom, p = 0.999)."""
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
         self.dense.validate()
         self.position_filter.validate()
         self.rotation_filter.validate()
-        for name in ("fallback_decay_s", "max_fallback_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"velocity_source.odometry.{name} must be positive")
+        for name in ("sigma_odometry_mps", "accel_noise_std_mps2", "bias_time_constant_s",
+                     "max_reference_age_s", "recovery_gate_chi2"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"velocity_source.odometry.{name} must be positive, "
+                                 f"got {getattr(self, name)!r}")
+        for name in ("accel_bias_uncertainty_mps2", "max_bias_mps2"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"velocity_source.odometry.{name} must be >= 0, "
+                                 f"got {getattr(self, name)!r}")
+        if not (isinstance(self.recovery_frames, int) and self.recovery_frames >= 1):
+            raise ValueError("velocity_source.odometry.recovery_frames must be an integer >= 1, "
+                             f"got {self.recovery_frames!r}")
+
+    def sigma_v(self, since_s: float, imu_period_s: float) -> float:
+        """1-sigma error of each velocity component ``since_s`` after the last trusted
+        frame (module docstring)."""
+        return float(np.sqrt(self.sigma_odometry_mps ** 2
+                             + self.accel_noise_std_mps2 ** 2 * imu_period_s * since_s
+                             + (self.accel_bias_uncertainty_mps2 * since_s) ** 2))
 
 
 @dataclass(frozen=True)
@@ -81,22 +142,31 @@ class _OdometryMemory:
 
     reference: object = None  # PreparedFrame the next frame is aligned to
     T_C0_Cref: np.ndarray = field(default_factory=lambda: np.eye(4))  # pose of that reference
+    t_reference: float = 0.0  # time of the reference frame [s]
     T_C0_Ck: np.ndarray = field(default_factory=lambda: np.eye(4))  # raw chained pose of C_k
     p_hat: np.ndarray = None  # filtered ^{C_0} p_{C_k}
     dp_hat: np.ndarray = None
     R_hat: np.ndarray = None  # filtered R_{C_k}^{C_0}
     w_hat: np.ndarray = None
     t_last: float = 0.0  # time of the previous frame [s]
-    t_valid: float = 0.0  # time of the last valid frame [s]
-    v_C_valid: np.ndarray = field(default_factory=lambda: np.zeros(3))  # last valid ^{C_k} v_hat_{C_k}
+    t_trusted: float = 0.0  # time of the last trusted frame [s]
+    accepted_in_a_row: int = 0  # accepted frames since the last failure
+    recovering: bool = False  # a frame failed since the estimate was last trusted
+    v_C: np.ndarray = field(default_factory=lambda: np.zeros(3))  # ^{C_k} v of the last frame
+    imu_last: np.ndarray = None  # the preintegration's (psi, V, skipped) at the last frame
 
 
-# discrete state layout: ^H v_hat_Q (3), valid flag, failure count
-_V, _VALID, _FAILURES = slice(0, 3), 3, 4
+# discrete state layout: ^H v_hat_Q, valid flag, failure count, sigma_v, time since the
+# last trusted frame, acceleration-bias estimate b_hat (H)
+_V, _VALID, _FAILURES, _SIGMA, _SINCE, _BIAS = slice(0, 3), 3, 4, 5, 6, slice(7, 10)
+_OUTPUTS = (("v_hat", _V), ("valid", slice(_VALID, _VALID + 1)),
+            ("odometry_failures", slice(_FAILURES, _FAILURES + 1)),
+            ("sigma_v", slice(_SIGMA, _SIGMA + 1)), ("time_since_frame", slice(_SINCE, _SINCE + 1)),
+            ("accel_bias_hat", _BIAS))
 
 
 class RgbdOdometry(LeafSystem):
-    """Velocity ^H v_hat_Q from RGB-D frames, gyro and attitude estimates (Sec. IV).
+    """Velocity ^H v_hat_Q and its health from RGB-D frames and the IMU (Sec. IV).
 
     .. pydrake_system::
 
@@ -106,25 +176,31 @@ class RgbdOdometry(LeafSystem):
         - depth_image
         - omega_hat
         - phi_theta_hat
-        - a_m
+        - imu_integral
         output_ports:
         - v_hat
         - valid
         - odometry_failures
+        - sigma_v
+        - time_since_frame
+        - accel_bias_hat
 
     ``depth_image`` in metres with NaN for invalid pixels (``DepthNoiseModel``);
-    ``omega_hat``: ^Q omega_hat_Q [rad/s]; ``phi_theta_hat`` [rad]; ``a_m``: the IMU's
-    specific force in Q [m/s^2] (used only to bridge failed frames). Outputs are held
-    between frames: ``v_hat`` [m/s, H], ``valid`` (1 when the last frame was tracked),
-    ``odometry_failures`` (count; frames that did not arrive — images of the wrong size,
-    e.g. empty — count as failed).
+    ``omega_hat``: ^Q omega_hat_Q [rad/s]; ``phi_theta_hat`` [rad]; ``imu_integral``:
+    the ``ImuPreintegration`` output (psi, V, skipped) for the propagation between
+    accepted frames. ``imu_period_s``: the IMU's sample period (sigma_v). Outputs are
+    held between frames: ``v_hat`` [m/s, H]; ``valid`` (1 when this frame was tracked
+    and accepted); ``odometry_failures`` (count; frames that did not arrive — images of
+    the wrong size, e.g. empty — count as failed); ``sigma_v`` [m/s] and
+    ``time_since_frame`` [s] (module docstring); ``accel_bias_hat``: b_hat [m/s^2, H].
     """
 
     def __init__(self, params: RgbdOdometryParams, K: np.ndarray, width: int, height: int,
-                 period_s: float, offset_s: float, R_QC: np.ndarray, p_QC: np.ndarray):
+                 period_s: float, offset_s: float, R_QC: np.ndarray, p_QC: np.ndarray,
+                 imu_period_s: float):
         super().__init__()
         params.validate()
-        self.params, self.period_s = params, period_s
+        self.params, self.period_s, self.imu_period_s = params, period_s, imu_period_s
         self._K = np.asarray(K, dtype=float)
         self._R_QC, self._p_QC = np.asarray(R_QC, dtype=float), np.asarray(p_QC, dtype=float)
         self._image_shape = (height, width)
@@ -132,12 +208,13 @@ class RgbdOdometry(LeafSystem):
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(width, height)))
         self._omega = self.DeclareVectorInputPort("omega_hat", 3)
         self._attitude = self.DeclareVectorInputPort("phi_theta_hat", 2)
-        self._a_m = self.DeclareVectorInputPort("a_m", 3)
+        self._imu = self.DeclareVectorInputPort("imu_integral", 5)
         self._memory = self.DeclareAbstractState(AbstractValue.Make(SharedValue(_OdometryMemory())))
-        self._estimate = self.DeclareDiscreteState(5)
+        initial = np.zeros(_BIAS.stop)
+        initial[_SIGMA] = params.sigma_odometry_mps
+        self._estimate = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, offset_s, self._on_frame)
-        for name, rows in (("v_hat", _V), ("valid", slice(_VALID, _VALID + 1)),
-                           ("odometry_failures", slice(_FAILURES, _FAILURES + 1))):
+        for name, rows in _OUTPUTS:
             self.DeclareVectorOutputPort(name, rows.stop - rows.start, self._slice_output(rows),
                                          prerequisites_of_calc={self.xd_ticket()})
 
@@ -147,49 +224,71 @@ class RgbdOdometry(LeafSystem):
             output.SetFromVector(context.get_discrete_state_vector().value()[rows])
         return calc
 
-    def _gyro_guess(self, omega_Q: np.ndarray, dt: float) -> np.ndarray:
-        """T_{C_k C_{k-1}} from the body rotation Exp(omega dt) measured by the gyro."""
-        R_Ckm1_Ck = self._R_QC.T @ so3_exp(omega_Q * dt) @ self._R_QC
-        T = np.eye(4)
-        T[:3, :3] = R_Ckm1_Ck.T
-        return T
-
     def _on_frame(self, context, state):
         memory = context.get_abstract_state(int(self._memory)).get_value().value
         estimate = state.get_mutable_discrete_state(int(self._estimate)).get_mutable_value()
-        next_memory = self._next_memory(context, memory, estimate)
+        integral = self._imu.Eval(context).copy()
+        next_memory = replace(self._next_memory(context, memory, estimate, integral), imu_last=integral)
         state.get_mutable_abstract_state(int(self._memory)).set_value(SharedValue(next_memory))
 
-    def _next_memory(self, context, memory: _OdometryMemory, estimate: np.ndarray) -> _OdometryMemory:
+    def _next_memory(self, context, memory: _OdometryMemory, estimate: np.ndarray,
+                     integral: np.ndarray) -> _OdometryMemory:
         """The memory after this frame, a new object (``memory`` is left unchanged);
         ``estimate``, the discrete state vector, is updated in place."""
         t = context.get_time()
         omega, phi, theta = self._imu_estimates(context)
         frame = self._frame(context)
         if memory.reference is None:
-            return memory if frame is None else replace(memory, reference=frame, t_last=t, t_valid=t)
+            return memory if frame is None else replace(
+                memory, reference=frame, t_reference=t, t_last=t, t_trusted=t)
         dt = t - memory.t_last
-        memory, valid = self._track(memory, frame, omega, dt)
-        if not valid:
-            estimate[_FAILURES] += 1
+        v_imu = self._propagated_velocity(estimate, memory.imu_last, integral, dt)
+
+        def consistent(T_C0_prev: np.ndarray, T_C0_Ck: np.ndarray) -> bool:
+            """The recovery gate, on the unfiltered motion of this frame (eq. 9)."""
+            if not memory.recovering:
+                return True
+            v_raw = v_H_from_camera_poses(T_C0_Ck[:3, :3], T_C0_Ck[:3, 3], T_C0_prev[:3, 3], dt,
+                                          omega, phi, theta, self._R_QC, self._p_QC)
+            return self._consistent(v_raw, v_imu, t - memory.t_trusted)
+
+        memory, tracked = self._track(memory, frame, omega, dt, t, consistent)
         p_prev = memory.p_hat
         memory = replace(self._filter_pose(memory, dt), t_last=t)
         if p_prev is None:  # first motion: no filtered previous pose to differentiate yet
+            if not tracked:
+                estimate[_FAILURES] += 1
             return memory
-        if valid:
+        v_H = None
+        if tracked:
             v_C = v_Ck_from_camera_poses(memory.R_hat, memory.p_hat, p_prev, dt)  # eq. 10
             v_Q = v_Q_from_v_C(v_C, omega, self._R_QC, self._p_QC)  # eq. 12
-            estimate[_V] = v_H_from_v_Q(v_Q, phi, theta)  # eq. 13
-            memory = replace(memory, v_C_valid=v_C, t_valid=t)
+            v_H = v_H_from_v_Q(v_Q, phi, theta)  # eq. 13
+        accepted = v_H is not None
+        if not accepted:
+            estimate[_FAILURES] += 1
+        if accepted:
+            if memory.accepted_in_a_row > 0 and self._consistent(v_H, v_imu, 0.0):
+                self._learn_bias(estimate, v_H - v_imu)
+            in_a_row = memory.accepted_in_a_row + 1
+            memory = replace(memory, accepted_in_a_row=in_a_row, v_C=v_C)
+            if in_a_row >= self.params.recovery_frames:
+                memory = replace(memory, t_trusted=t, recovering=False)
+            estimate[_V] = v_H
         else:
-            estimate[_V] = self._bridged_velocity(context, estimate[_V], t - memory.t_valid, dt,
-                                                  phi, theta)
-        estimate[_VALID] = 1.0 if valid else 0.0
+            v_Q_imu = v_Q_from_v_H(v_imu, phi, theta)
+            memory = replace(memory, accepted_in_a_row=0, recovering=True,
+                             v_C=v_C_from_v_Q(v_Q_imu, omega, self._R_QC, self._p_QC))  # eq. 11
+            estimate[_V] = v_imu
+        since = t - memory.t_trusted
+        estimate[_VALID] = 1.0 if accepted else 0.0
+        estimate[_SINCE] = since
+        estimate[_SIGMA] = self.params.sigma_v(since, self.imu_period_s)
         return memory
 
     def _frame(self, context):
         """The prepared frame, or None when no frame arrived (an image of the wrong size,
-        e.g. empty): then the step is a failed one (pose predicted, velocity bridged)."""
+        e.g. empty): then the step is a failed one (pose predicted, velocity propagated)."""
         color, depth = self._color.Eval(context).data, self._depth.Eval(context).data
         if color.shape[:2] != self._image_shape or depth.shape[:2] != self._image_shape:
             return None
@@ -204,38 +303,71 @@ class RgbdOdometry(LeafSystem):
             return np.zeros(3), 0.0, 0.0
         return omega, phi, theta
 
-    def _track(self, memory: _OdometryMemory, frame, omega: np.ndarray,
-               dt: float) -> tuple[_OdometryMemory, bool]:
+    @staticmethod
+    def _propagated_velocity(estimate: np.ndarray, last: np.ndarray, integral: np.ndarray,
+                             dt: float) -> np.ndarray:
+        """^H v at this frame from the last output and the preintegrated IMU between the
+        last frame's ``last`` and this frame's ``integral`` (module docstring)."""
+        if last is None:
+            return estimate[_V].copy()
+        c, s = np.cos(integral[0] - last[0]), np.sin(integral[0] - last[0])
+        v = estimate[_V]
+        turned = np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]])
+        d = integral[1:4] - last[1:4]
+        c, s = np.cos(integral[0]), np.sin(integral[0])
+        return turned + np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]]) - dt * estimate[_BIAS]
+
+    def _consistent(self, v_H: np.ndarray, v_imu: np.ndarray, since: float) -> bool:
+        """The recovery gate: v_H within the chi-square bound of the IMU-propagated v_imu."""
+        p = self.params
+        variance = p.sigma_v(since, self.imu_period_s) ** 2 + p.sigma_odometry_mps ** 2
+        return float(np.sum((v_H - v_imu) ** 2)) / variance < p.recovery_gate_chi2
+
+    def _learn_bias(self, estimate: np.ndarray, innovation: np.ndarray) -> None:
+        """b_hat <- b_hat - e / tau_b, bounded (module docstring)."""
+        p = self.params
+        estimate[_BIAS] = np.clip(estimate[_BIAS] - innovation / p.bias_time_constant_s,
+                                  -p.max_bias_mps2, p.max_bias_mps2)
+
+    def _track(self, memory: _OdometryMemory, frame, omega: np.ndarray, dt: float, t: float,
+               consistent) -> tuple[_OdometryMemory, bool]:
         """Aligns ``frame`` to the reference and advances the chained pose ^{C_0}T_{C_k}
-        (predicted from the gyro and the last velocity when the alignment fails).
-        Returns (the new memory, whether the alignment is valid)."""
+        (predicted from the gyro and the last velocity when the alignment fails, is not
+        ``consistent(previous pose, new pose)`` or the reference is too old). Returns (the
+        new memory, whether the frame is tracked)."""
         T_C0_pred = memory.T_C0_Ck @ np.linalg.inv(self._propagated_step(memory, omega, dt))
         if not self.params.gyro_initial_guess:
             T_C0_pred = memory.T_C0_Ck
         if frame is None:
             return replace(memory, T_C0_Ck=T_C0_pred), False
+        if t - memory.t_reference > self.params.max_reference_age_s:
+            # re-initialisation: too much has moved since the reference to align to it
+            memory = replace(memory, T_C0_Ck=T_C0_pred)
+            if frame.usable_as_reference():
+                memory = replace(memory, reference=frame, T_C0_Cref=T_C0_pred, t_reference=t)
+            return memory, False
         guess = np.linalg.inv(T_C0_pred) @ memory.T_C0_Cref
         result = estimate_motion_prepared(memory.reference, frame, self.params.dense, guess)
-        T_C0_Ck = memory.T_C0_Cref @ np.linalg.inv(result.T_cur_ref) if result.valid else T_C0_pred
-        if result.valid or frame.usable_as_reference():
+        tracked = result.valid
+        T_C0_Ck = T_C0_pred
+        if tracked:
+            T_C0_Ck = memory.T_C0_Cref @ np.linalg.inv(result.T_cur_ref)
+            tracked = consistent(memory.T_C0_Ck, T_C0_Ck)
+            T_C0_Ck = T_C0_Ck if tracked else T_C0_pred
+        if tracked or frame.usable_as_reference():
             # a frame without depth or texture is no reference: keep aligning to the last one
-            return replace(memory, T_C0_Ck=T_C0_Ck, reference=frame, T_C0_Cref=T_C0_Ck), result.valid
-        return replace(memory, T_C0_Ck=T_C0_Ck), result.valid
-
-    def _bridged_velocity(self, context, v_H: np.ndarray, since: float, dt: float, phi, theta):
-        """The velocity output while frames fail: IMU-propagated, then decaying."""
-        if since > self.params.max_fallback_s:
-            return v_H * np.exp(-dt / self.params.fallback_decay_s)
-        a_m = self._a_m.Eval(context)
-        if not np.all(np.isfinite(a_m)):
-            return v_H
-        return v_H + dt * (v_H_from_v_Q(a_m, phi, theta) + np.array([0.0, 0.0, GRAVITY]))
+            return replace(memory, T_C0_Ck=T_C0_Ck, reference=frame, T_C0_Cref=T_C0_Ck,
+                           t_reference=t), tracked
+        return replace(memory, T_C0_Ck=T_C0_Ck), tracked
 
     def _propagated_step(self, memory: _OdometryMemory, omega: np.ndarray, dt: float) -> np.ndarray:
-        """T_{C_k C_{k-1}} predicted from the gyro rotation and the last valid camera
-        velocity (the camera origin moves by v_C dt in C_{k-1})."""
-        T = self._gyro_guess(omega, dt)
-        T[:3, 3] = -T[:3, :3] @ (memory.v_C_valid * dt)
+        """T_{C_k C_{k-1}} predicted from the gyro rotation Exp(omega dt) and the last
+        camera velocity (accepted or IMU-propagated; the camera origin moves by v_C dt in
+        C_{k-1})."""
+        R_Ckm1_Ck = self._R_QC.T @ so3_exp(omega * dt) @ self._R_QC
+        T = np.eye(4)
+        T[:3, :3] = R_Ckm1_Ck.T
+        T[:3, 3] = -T[:3, :3] @ (memory.v_C * dt)
         return T
 
     def _filter_pose(self, memory: _OdometryMemory, dt: float) -> _OdometryMemory:

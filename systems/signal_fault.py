@@ -1,5 +1,5 @@
 """Fault injection: replaces a vector signal or an image by a fixed value inside a
-time window.
+time window (or adds the value to a vector signal: a bias step).
 
 Used by scenarios and tests to exercise the defined fallbacks of the estimators and
 the tracker (e.g. NaN from the IMU, a frozen velocity estimate, a depth outage).
@@ -13,7 +13,7 @@ from pydrake.systems.framework import LeafSystem
 
 
 class SignalFault(LeafSystem):
-    """y = value for start_s <= t < end_s, else y = u.
+    """y = value (with ``offset``: y = u + value) for start_s <= t < end_s, else y = u.
 
     .. pydrake_system::
 
@@ -24,18 +24,20 @@ class SignalFault(LeafSystem):
         - y
     """
 
-    def __init__(self, size: int, start_s: float, end_s: float, value: float):
+    def __init__(self, size: int, start_s: float, end_s: float, value: float, offset: bool = False):
         super().__init__()
         if end_s <= start_s:
             raise ValueError("fault: end_s must be after start_s")
-        self.start_s, self.end_s, self.value = start_s, end_s, value
+        self.start_s, self.end_s, self.value, self.offset = start_s, end_s, value, offset
         self._u = self.DeclareVectorInputPort("u", size)
         self.DeclareVectorOutputPort("y", size, self._calc)
 
     def _calc(self, context, output):
         u = self._u.Eval(context)
-        active = self.start_s <= context.get_time() < self.end_s
-        output.SetFromVector(np.full(u.shape, self.value) if active else u)
+        if not self.start_s <= context.get_time() < self.end_s:
+            output.SetFromVector(u)
+        else:
+            output.SetFromVector(u + self.value if self.offset else np.full(u.shape, self.value))
 
 
 class ImageFault(LeafSystem):

@@ -25,6 +25,10 @@ from systems.scalar_math import clip, is_finite, math_for, value_of
 
 GRAVITY = 9.81  # m/s^2
 
+#: values of the optional ``failsafe`` input: fly normally; hold (velocity integrators
+#: frozen); level (also no horizontal velocity feedback: thrust stays vertical)
+FAILSAFE_NONE, FAILSAFE_HOLD, FAILSAFE_LEVEL = 0.0, 1.0, 2.0
+
 
 @dataclass
 class VelocityTrackerParams:
@@ -128,6 +132,7 @@ def VelocityTracker_(T):
             - phi_theta_hat
             - omega_hat
             - enable
+            - failsafe
             output_ports:
             - rotor_command
             - attitude_reference
@@ -136,7 +141,11 @@ def VelocityTracker_(T):
         ``v_r``: ^H v_r [m/s]; ``psi_dot_r`` [rad/s]; ``v_hat``: ^H v_hat_Q [m/s];
         ``phi_theta_hat``: (phi_hat, theta_hat) [rad]; ``omega_hat``: ^Q omega_hat_Q
         [rad/s]; ``enable`` > 0.5 arms the motors (else zero thrust and the integrators
-        reset). Outputs come from the state (one control period of latency, no direct
+        reset); ``failsafe`` (optional, unconnected = FAILSAFE_NONE): FAILSAFE_HOLD freezes
+        the velocity integrators (the flight supervisor's HOLD: the velocity estimate is
+        running on the IMU alone), FAILSAFE_LEVEL also zeroes the horizontal acceleration
+        command, so the attitude loop holds the vehicle level (its failsafe landing).
+        Outputs come from the state (one control period of latency, no direct
         feedthrough): thrusts of the front, left, back, right propellers [N];
         (phi_d, theta_d) [rad]; count of non-finite estimate samples replaced by the
         neutral value (zero error) with the integrators frozen.
@@ -153,6 +162,7 @@ def VelocityTracker_(T):
             self._att_hat = self.DeclareVectorInputPort("phi_theta_hat", 2)
             self._omega_hat = self.DeclareVectorInputPort("omega_hat", 3)
             self._enable = self.DeclareVectorInputPort("enable", 1)
+            self._failsafe = self.DeclareVectorInputPort("failsafe", 1)
             self.DeclareDiscreteState(_STATE_SIZE)
             self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, 0.0, self._update)
             for name, rows in (("rotor_command", _U), ("attitude_reference", _ATT_REF),
@@ -202,6 +212,8 @@ def VelocityTracker_(T):
                 discrete_state.set_value([0.0] * _NAN.start + x[_NAN])
                 return
             phi, theta = att
+            failsafe = (value_of(self._failsafe.Eval(context)[0]) if self._failsafe.HasValue(context)
+                        else FAILSAFE_NONE)
             # Velocity PID in H -> desired acceleration (NED).
             a_d = []
             for i in range(3):
@@ -211,6 +223,8 @@ def VelocityTracker_(T):
                 d_f = d_f + self._alpha_d * ((x[_E_PREV.start + i] - v_hat[i]) / dt - d_f)
                 x[_D_F.start + i], x[_E_PREV.start + i] = d_f, v_hat[i]
                 a_d.append(p.k_p[i] * e_p + p.k_i[i] * x[_I_V.start + i] + p.k_d[i] * d_f)
+            if failsafe >= FAILSAFE_LEVEL:
+                a_d[0], a_d[1] = 0.0 * a_d[0], 0.0 * a_d[1]
             # Limits: vertical acceleration, then tilt (horizontal acceleration).
             a_z_max = p.max_vertical_accel_mps2
             a_z = clip(a_d[2], -a_z_max, a_z_max)
@@ -220,7 +234,7 @@ def VelocityTracker_(T):
             saturated = (a_h_norm > a_h_max, a_h_norm > a_h_max, not -a_z_max <= a_d[2] <= a_z_max)
             a_x, a_y = a_d[0] * scale, a_d[1] * scale
             # Anti-windup: integrate only unsaturated axes; bound the integral.
-            if ok:
+            if ok and failsafe < FAILSAFE_HOLD:
                 for i in range(3):
                     if not saturated[i]:
                         x[_I_V.start + i] = clip(x[_I_V.start + i] + dt * (v_r[i] - v_hat[i]),

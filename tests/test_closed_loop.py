@@ -76,7 +76,8 @@ def test_take_off_and_landing_complete_and_vehicle_rests_on_floor():
     s = result.signals
     mode = s["mode"]
     seen = [FlightMode(int(m)) for m in np.unique(mode.data[:, 0])]
-    assert seen == list(FlightMode)
+    assert seen == [FlightMode.ON_GROUND, FlightMode.TAKEOFF, FlightMode.FLYING, FlightMode.LANDING,
+                    FlightMode.LANDED], "the nominal sequence, no failsafe"
     z = s["true_position"]
     _, z_ground = _window(z, 0.0, 0.5)
     assert np.all(np.abs(z_ground[:, 2] - 0.12) < 2e-3), "vehicle sinks or drifts before take-off"

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from systems.flight_supervisor import FlightMode, FlightSupervisor, SupervisorParams
+from systems.velocity_tracker import FAILSAFE_HOLD, FAILSAFE_LEVEL, FAILSAFE_NONE
 
 V_CMD, PSI_DOT_CMD = [0.4, -0.2, 0.1], 0.3
 
@@ -23,11 +24,14 @@ class Rig:
         self.k = 0
         self.sys.GetInputPort("v_command").FixValue(self.context, V_CMD)
         self.sys.GetInputPort("psi_dot_command").FixValue(self.context, [PSI_DOT_CMD])
+        self.sigma_v = 0.015  # a trusted estimate
 
     def step(self, v_hat_z):
-        """One update at t_k with v_hat = (0, 0, v_hat_z); returns the outputs after it."""
+        """One update at t_k with v_hat = (0, 0, v_hat_z) and sigma_v = ``self.sigma_v``;
+        returns the outputs after it."""
         self.context.SetTime(self.k * self.dt)
         self.sys.GetInputPort("v_hat").FixValue(self.context, [0.0, 0.0, v_hat_z])
+        self.sys.GetInputPort("sigma_v").FixValue(self.context, [self.sigma_v])
         self.context.SetDiscreteState(self.sys.EvalUniquePeriodicDiscreteUpdate(self.context))
         self.k += 1
         return self.outputs()
@@ -158,15 +162,18 @@ def test_touchdown_needs_touchdown_time_of_continuous_rest():
 
 def test_nan_estimate_during_landing_is_not_a_touchdown():
     """A lost estimate is no evidence of rest: 2 s of NaN while descending must neither
-    declare touch-down (which would disarm in the air) nor stall the later detection."""
+    declare touch-down (which would disarm in the air) nor stall the later detection; the
+    landing goes on, level while the estimate is untrusted."""
     rig = flying_rig()
     rig.step_until(FlightMode.LANDING, 0.0)
     for _ in range(400):
         rig.step(0.3)
+        assert _failsafe_outputs(rig)[:2] == (0.0, FAILSAFE_NONE)
     for _ in range(667):
         mode, v_r, _, enable = rig.step(math.nan)
         assert (mode, enable) == (FlightMode.LANDING, 1.0)
         np.testing.assert_allclose(v_r, [0, 0, 0.3])
+        assert _failsafe_outputs(rig)[:2] == (0.0, FAILSAFE_LEVEL)
     assert rig.step_until(FlightMode.LANDED, 0.0) == 167
 
 
@@ -186,6 +193,12 @@ def test_no_landing_without_landing_time():
     ("landing_speed_mps", -0.3),
     ("touchdown_speed_mps", 0.0),
     ("touchdown_time_s", 0.0),  # would declare touch-down on entering LANDING
+    ("max_velocity_sigma_mps", 0.0),
+    ("max_velocity_sigma_mps", math.nan),
+    ("resume_after_s", -1.0),
+    ("hold_timeout_s", math.inf),
+    ("failsafe_landing_speed_mps", 0.0),
+    ("failsafe_touchdown_margin_s", -1.0),
 ])
 def test_invalid_params_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):
@@ -232,3 +245,83 @@ def test_a_one_period_pan_ramp_starts_the_swing_centred_on_the_takeoff_yaw(phase
         centres[ramp] = np.mean(history[len(history) // 2:])
     assert abs(centres[2 * np.pi]) < 0.003  # rad, the Euler sum's step error
     assert centres[0.0] == pytest.approx(A / omega * np.cos(omega * t_start + phase), abs=0.003)
+
+
+def _failsafe_outputs(rig):
+    """(failsafe, tracker_failsafe, pan_gate)."""
+    port = rig.sys.GetOutputPort
+    return tuple(port(name).Eval(rig.context)[0] for name in ("failsafe", "tracker_failsafe", "pan_gate"))
+
+
+def test_an_untrusted_estimate_holds_and_a_trusted_one_resumes():
+    """sigma_v above max_velocity_sigma_mps (0.05): HOLD at once (zero reference, no
+    yaw rate, no pan, armed, the tracker's FAILSAFE_HOLD); back to FLYING after
+    resume_after_s = 0.3 s = ceil(0.3 / 0.003) = 100 trusted steps."""
+    rig = flying_rig()
+    rig.sigma_v = 0.051
+    mode, v_r, psi_dot_r, enable = rig.step(0.0)
+    assert (mode, psi_dot_r, enable) == (FlightMode.HOLD, 0.0, 1.0)
+    np.testing.assert_array_equal(v_r, [0, 0, 0])
+    assert _failsafe_outputs(rig) == (1.0, FAILSAFE_HOLD, 0.0)
+    for _ in range(200):
+        assert rig.step(0.0)[0] == FlightMode.HOLD
+    rig.sigma_v = 0.05
+    assert rig.step_until(FlightMode.FLYING, 0.0) == 100
+    mode, v_r, psi_dot_r, _ = rig.outputs()
+    np.testing.assert_allclose(v_r, V_CMD)
+    assert _failsafe_outputs(rig)[:2] == (0.0, FAILSAFE_NONE)
+
+
+@pytest.mark.parametrize("level", [False, True])
+def test_a_hold_that_lasts_lands_slowly(level):
+    """hold_timeout_s = 3 s = 1000 steps of 3 ms in HOLD, then FAILSAFE_LANDING at 0.2
+    m/s (the tracker braking as in HOLD, or level), until the touch-down as in LANDING;
+    LANDED disarms."""
+    rig = flying_rig(landing_time_s=None, failsafe_landing_level=level)
+    rig.sigma_v = 1.0
+    assert rig.step(0.0)[0] == FlightMode.HOLD
+    assert rig.step_until(FlightMode.FAILSAFE_LANDING, 0.0) == 1001
+    mode, v_r, psi_dot_r, enable = rig.outputs()
+    np.testing.assert_allclose(v_r, [0, 0, 0.2])
+    assert (psi_dot_r, enable) == (0.0, 1.0)
+    assert _failsafe_outputs(rig) == (2.0, FAILSAFE_LEVEL if level else FAILSAFE_HOLD, 0.0)
+    for _ in range(400):  # 1.2 s: rest counts from 1 s in the mode on
+        assert rig.step(0.2)[0] == FlightMode.FAILSAFE_LANDING
+    assert rig.step_until(FlightMode.LANDED, 0.0) == 167
+    assert rig.outputs()[3] == 0.0
+
+
+def test_a_failsafe_landing_gives_the_vehicle_back_when_the_estimate_returns():
+    rig = flying_rig(landing_time_s=None, hold_timeout_s=0.3)
+    rig.sigma_v = 1.0
+    rig.step_until(FlightMode.FAILSAFE_LANDING, 0.0)
+    for _ in range(200):
+        assert rig.step(0.2)[0] == FlightMode.FAILSAFE_LANDING
+    rig.sigma_v = 0.015
+    assert rig.step_until(FlightMode.FLYING, 0.2) == 100  # resume_after_s
+    np.testing.assert_allclose(rig.outputs()[1], V_CMD)
+
+
+def test_a_nan_estimate_holds_and_landing_time_in_hold_lands():
+    rig = flying_rig(hold_timeout_s=10.0)
+    assert rig.step(math.nan)[0] == FlightMode.HOLD
+    while rig.k * rig.dt < 6.0 - 1e-9:
+        assert rig.step(math.nan)[0] == FlightMode.HOLD
+    assert rig.step(math.nan)[0] == FlightMode.FAILSAFE_LANDING
+
+
+def test_no_failsafe_when_the_threshold_is_null():
+    rig = flying_rig(max_velocity_sigma_mps=None)
+    rig.sigma_v = 10.0
+    for _ in range(500):
+        assert rig.step(0.0)[0] == FlightMode.FLYING
+
+
+def test_a_failsafe_landing_ends_when_the_descent_must_be_over():
+    """The estimate may miss the touch-down: with a vertical estimate stuck at the
+    commanded 0.2 m/s, LANDED once the time in the mode, (j - 1) dt, reaches
+    (1.0 - 0.12) / 0.2 + 1.0 = 5.4 s: step j = 1801."""
+    rig = flying_rig(landing_time_s=None, hold_timeout_s=0.3)
+    rig.sigma_v = 1.0
+    rig.step_until(FlightMode.FAILSAFE_LANDING, 0.0)
+    assert rig.step_until(FlightMode.LANDED, 0.2) == 1801

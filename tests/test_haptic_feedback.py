@@ -1,7 +1,7 @@
 """Haptic feedback (paper Sec. VI-A, eqs. 15-18): hand-computed forces, the sign of eq.
 17, transparency of the pan-scanning (the cue vanishes when the vehicle flies the
-command), the cue opposing the handle when the vehicle lags, bad input, rates,
-linearisation, and the loop with the device."""
+command), the cue opposing the handle when the vehicle lags, the failsafe cue, bad input,
+rates, linearisation, and the loop with the device."""
 
 import math
 from dataclasses import replace
@@ -13,7 +13,8 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Linearize, LinearSystem, LogVectorOutput
 
 from systems.haptic_feedback import (
-    FAULT_HANDLE, FAULT_VELOCITY, FAULT_YAW_RATE, HapticFeedback, HapticFeedbackParams)
+    FAULT_FAILSAFE, FAULT_HANDLE, FAULT_VELOCITY, FAULT_YAW_RATE, HapticFeedback,
+    HapticFeedbackParams)
 from systems.reference_generator import (
     ReferenceGenerator, ReferenceGeneratorParams, first_order_pan_factors)
 
@@ -22,9 +23,14 @@ B, K_F, K = 5.0, 40.0, 120.0  # defaults, every axis
 INPUTS = ("q", "q_dot", "v_hat", "psi_dot_hat", "alpha", "psi_bar_s_dot")
 
 
-def _feedback(params=None, k_v=K_V, k_psi=K_PSI, **inputs):
+def _feedback(params=None, k_v=K_V, k_psi=K_PSI, failsafe=None, t=0.0, **inputs):
+    """The system and a context at time ``t`` with the inputs fixed (``failsafe`` None:
+    unconnected)."""
     system = HapticFeedback(params or HapticFeedbackParams(), k_v, k_psi)
     context = system.CreateDefaultContext()
+    context.SetTime(t)
+    if failsafe is not None:
+        system.GetInputPort("failsafe").FixValue(context, [failsafe])
     values = dict(q=(0, 0, 0), q_dot=(0, 0, 0), v_hat=(0, 0, 0), psi_dot_hat=0.0, alpha=0.0,
                   psi_bar_s_dot=0.0)
     values.update(inputs)
@@ -171,6 +177,77 @@ def test_default_gains_reach_the_device_force_at_the_workspace_edge():
     assert out["tau"][0] == pytest.approx(-12.0)
 
 
+# -- the failsafe cue -------------------------------------------------------------------
+
+A_VIB, F_VIB = 1.5, 25.0  # defaults: 1.5 N at 25 Hz, 0.25 s pulses every 1 s
+LAGGING = dict(q=(0.03, 0.02, -0.025), q_dot=(0.1, -0.2, 0.05), v_hat=(0.1, -0.05, 0.2),
+               psi_dot_hat=0.3, alpha=0.4, psi_bar_s_dot=0.1)  # far from what q commands
+
+
+@pytest.mark.parametrize("t", [0.0, 0.113, 2.01, 7.9])
+def test_no_failsafe_leaves_the_force_as_it_was(t):
+    q, q_dot = np.array(LAGGING["q"]), np.array(LAGGING["q_dot"])
+    v, alpha = LAGGING["v_hat"], LAGGING["alpha"]
+    q_tilde = [(math.cos(alpha) * v[0] + math.sin(alpha) * v[1]) / K_V,
+               -(LAGGING["psi_dot_hat"] - LAGGING["psi_bar_s_dot"]) / K_PSI, v[2] / K_V]
+    expected = [-B * q_dot[i] - K_F * q[i] - K * (q[i] - q_tilde[i]) for i in range(3)]  # (15)
+    for failsafe in (None, 0.0, 0.4):
+        out = _outputs(failsafe=failsafe, t=t, **LAGGING)
+        np.testing.assert_array_equal(out["tau"], expected)  # bit-identical, at any time
+        np.testing.assert_array_equal(out["q_tilde"], q_tilde)
+        assert out["input_fault"][0] == 0
+
+
+@pytest.mark.parametrize("failsafe", [1.0, 2.0])
+def test_failsafe_turns_the_cue_off_and_vibrates_in_pulses(failsafe):
+    q, q_dot = np.array(LAGGING["q"]), np.array(LAGGING["q_dot"])
+    base = -B * q_dot - K_F * q  # damping and centring only: q_tilde = q
+    for t in (0.01, 0.23, 3.13):  # inside a pulse (t mod 1 s < 0.25 s)
+        out = _outputs(failsafe=failsafe, t=t, **LAGGING)
+        np.testing.assert_array_equal(out["q_tilde"], q)
+        vibration = A_VIB * math.sin(2 * math.pi * F_VIB * t)
+        assert abs(vibration) > 0.5  # the test tells the pulse apart
+        np.testing.assert_allclose(out["tau"], base + [vibration, 0.0, 0.0], rtol=1e-12)
+    for t in (0.25, 0.6, 3.99):  # between pulses
+        out = _outputs(failsafe=failsafe, t=t, **LAGGING)
+        np.testing.assert_array_equal(out["q_tilde"], q)
+        np.testing.assert_allclose(out["tau"], base, rtol=1e-12)
+
+
+def test_failsafe_vibration_follows_the_params():
+    params = HapticFeedbackParams(failsafe_vibration_N=0.8, failsafe_vibration_hz=40.0,
+                                  failsafe_pulse_on_s=0.5, failsafe_pulse_period_s=2.0)
+    system, _ = _feedback(params)
+    assert system.failsafe_vibration(4.3) == pytest.approx(0.8 * math.sin(2 * math.pi * 40.0 * 4.3))
+    assert system.failsafe_vibration(4.6) == 0.0  # 0.6 s into the 2 s period: off
+
+
+def test_failsafe_output_follows_time_in_one_context():
+    """The cache entry depends on time: advancing the clock alone changes tau."""
+    system, context = _feedback(failsafe=1.0, t=0.01)
+    first = system.GetOutputPort("tau").Eval(context)[0]
+    context.SetTime(0.03)
+    second = system.GetOutputPort("tau").Eval(context)[0]
+    expected = A_VIB * (math.sin(2 * math.pi * F_VIB * 0.03) - math.sin(2 * math.pi * F_VIB * 0.01))
+    assert second - first == pytest.approx(expected)
+
+
+def test_non_finite_failsafe_is_no_failsafe_and_is_reported():
+    q = np.array([0.02, 0.0, 0.0])
+    out = _outputs(failsafe=np.nan, t=0.01, q=q)
+    np.testing.assert_allclose(out["tau"], -(K_F + K) * q)  # the cue as without a failsafe
+    assert out["input_fault"][0] == FAULT_FAILSAFE
+
+
+def test_sampled_mode_samples_the_failsafe_cue():
+    params = HapticFeedbackParams(period_s=0.002)
+    system, context = _feedback(params, failsafe=2.0, t=0.01, q=(0.02, 0.0, 0.0))
+    context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context).value())
+    expected = -K_F * 0.02 + A_VIB * math.sin(2 * math.pi * F_VIB * 0.01)
+    assert system.GetOutputPort("tau").Eval(context)[0] == pytest.approx(expected)
+    np.testing.assert_allclose(system.GetOutputPort("q_tilde").Eval(context), [0.02, 0.0, 0.0])
+
+
 # -- bad input, rates, parameters -------------------------------------------------------
 
 def test_non_finite_inputs_fall_back_and_are_reported():
@@ -216,7 +293,13 @@ def test_every_port_is_served_from_one_computation_per_input_change():
                                            ({"K_f": [np.nan, 0.0, 0.0]}, "K_f"),
                                            ({"period_s": -0.001}, "period_s"),
                                            ({"K": [5000.0, 0.0, 0.0]}, "K"),
-                                           ({"B": [31.0, 0.0, 0.0]}, "B")])
+                                           ({"B": [31.0, 0.0, 0.0]}, "B"),
+                                           ({"failsafe_vibration_N": 0.0}, "failsafe_vibration_N"),
+                                           ({"failsafe_vibration_hz": np.inf}, "failsafe_vibration_hz"),
+                                           ({"failsafe_pulse_on_s": -0.1}, "failsafe_pulse_on_s"),
+                                           ({"failsafe_pulse_period_s": np.nan},
+                                            "failsafe_pulse_period_s"),
+                                           ({"failsafe_pulse_on_s": 1.5}, "failsafe_pulse_on_s")])
 def test_validate_names_the_field(changes, field):
     params = replace(HapticFeedbackParams(), **changes)
     with pytest.raises(ValueError, match=rf"haptic_feedback\.{field}\b"):
@@ -247,6 +330,14 @@ def test_linearisable_feedthrough():
                                                    [0, 0, 0], [0, 0, 1]]), atol=1e-12)
     np.testing.assert_allclose(_linearise(system, context, "psi_dot_hat").D(), [[0], [-K / K_PSI], [0]])
     np.testing.assert_allclose(_linearise(system, context, "psi_bar_s_dot").D(), [[0], [K / K_PSI], [0]])
+
+
+def test_linearisable_in_a_failsafe():
+    # (Only about inputs tau depends on: Drake's Linearize crashes on an output with no
+    # derivatives at all, e.g. about v_hat here, as it does without the failsafe.)
+    system, context = _feedback(failsafe=1.0, t=0.01, q=(0.01, 0.0, 0.0), alpha=0.6)
+    np.testing.assert_allclose(_linearise(system, context, "q").D(), -K_F * np.eye(3))  # no cue
+    np.testing.assert_allclose(_linearise(system, context, "q_dot").D(), -B * np.eye(3))
 
 
 def test_linearisable_sampled():

@@ -11,7 +11,8 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from systems.frames import R_HQ, R_QC
 from systems.obstacle_map import PARTICLE_FIELDS
-from systems.operator_view import OperatorView, OperatorViewParams, level_homography
+from systems.operator_view import (
+    BANNER_HEIGHT_PX, BANNER_RGB, OperatorView, OperatorViewParams, level_homography)
 from systems.video_writer import VideoWriter
 
 W, H = 240, 320
@@ -56,9 +57,12 @@ class Rig:
         self.k = 0
         self.n = n_particles
 
-    def frame(self, image, px=0.0, phi_theta=(0.0, 0.0), rows=()):
+    def frame(self, image, px=0.0, phi_theta=(0.0, 0.0), rows=(), failsafe=None):
+        """The view after one update (``failsafe`` None: that port unconnected)."""
         v, c = self.view, self.context
         v.GetInputPort("color_image").FixValue(c, image)
+        if failsafe is not None:
+            v.GetInputPort("failsafe").FixValue(c, [failsafe])
         v.GetInputPort("px").FixValue(c, [px])
         v.GetInputPort("phi_theta_hat").FixValue(c, list(phi_theta))
         v.GetInputPort("obstacle_particles").FixValue(c, particles(rows, self.n))
@@ -175,6 +179,42 @@ def test_bad_inputs_are_counted_not_raised():
     assert np.all(np.abs(out[40:360, 180:420, :3].astype(int) - faded) <= 1)  # old canvas, faded
     rig.frame(rgba(np.zeros((100, 50, 3), dtype=np.uint8)))
     assert rig.bad == 3 and np.isfinite(rig.bad)
+
+
+def _grey():
+    return rgba(np.full((H, W, 3), 90, dtype=np.uint8))
+
+
+def test_failsafe_draws_a_banner_with_the_failsafe_named():
+    banners = {}
+    for failsafe in (1.0, 2.0):
+        rig = Rig(crosshair=True)
+        out = rig.frame(_grey(), failsafe=failsafe)
+        top = out[:BANNER_HEIGHT_PX, :, :3].astype(int)
+        red = (top[:, :, 0] > 2 * top[:, :, 1] + 40) & (top[:, :, 0] > 2 * top[:, :, 2] + 40)
+        assert red.mean() > 0.9  # a filled red bar across the top
+        np.testing.assert_array_equal(top[0, 0], BANNER_RGB)
+        white = (top > 200).all(axis=2)
+        assert white.sum() > 100 and white[:, :20].sum() == 0  # text, centred
+        assert not white[[0, -1]].any()  # inside the bar
+        assert rig.bad == 0
+        banners[failsafe] = out
+        # below the bar the view is the one without the banner
+        plain = Rig(crosshair=True).frame(_grey())
+        np.testing.assert_array_equal(out[BANNER_HEIGHT_PX:], plain[BANNER_HEIGHT_PX:])
+    assert not np.array_equal(banners[1.0], banners[2.0])  # HOLD and LANDING read differently
+
+
+def test_no_failsafe_no_banner():
+    unconnected = Rig().frame(_grey())
+    assert not unconnected[:40, :, :3].any()  # above the frame: black canvas
+    for failsafe in (0.0, 0.3):
+        rig = Rig()
+        np.testing.assert_array_equal(rig.frame(_grey(), failsafe=failsafe), unconnected)
+    rig = Rig()
+    out = rig.frame(_grey(), failsafe=float("nan"))
+    np.testing.assert_array_equal(out, unconnected)  # draws nothing ...
+    assert rig.bad == 1  # ... and is a bad input
 
 
 def test_params_validate_names_the_field():

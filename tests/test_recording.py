@@ -1,5 +1,5 @@
 """The Meshcat recording (``recording.html``): standalone, animated, ceiling hidden, with
-the camera frustum and the trail (uavdiagram/recording.py). The HTML is checked by
+the camera frustum, the trail and the failsafe beacon (uavdiagram/recording.py). The HTML is checked by
 decoding the msgpack commands that ``Meshcat.StaticHtml`` embeds as data: URLs."""
 
 import base64
@@ -148,6 +148,42 @@ def test_trail_spheres_appear_where_the_vehicle_was(run):
         assert visible.get(0, True) is (drop == 0), "hidden until dropped"
         if drop in body:
             assert np.linalg.norm(np.subtract(position[drop], body[drop])) < 0.02
+
+
+@pytest.mark.xdist_group("test_recording.run")
+def test_failsafe_beacon_stays_hidden_in_a_normal_flight(run):
+    _, _, anim = run
+    assert set(anim[(recording.BEACON_PATH, ".visible")].values()) == {False}
+    body = anim[(BODY, ".position")]
+    beacon = anim[(recording.BEACON_PATH, ".position")]
+    k = max(set(body) & set(beacon))
+    np.testing.assert_allclose(np.subtract(beacon[k], body[k]), [0, 0, recording.BEACON_HEIGHT_M],
+                               atol=0.02)
+
+
+def test_failsafe_beacon_follows_the_vehicle_and_shows_the_failsafe_modes():
+    from uavdiagram.signals import Signal
+
+    times = np.arange(31) / 30.0  # 1 s of frames
+    positions = np.column_stack([times, np.zeros(31), np.full(31, 1.0)])
+    # FLYING, HOLD from 0.31 s, FAILSAFE_LANDING from 0.51 s, LANDED from 0.81 s (10 ms log)
+    t = np.arange(0.0, 1.0, 0.01)
+    mode = Signal(t, np.select([t < 0.305, t < 0.505, t < 0.805], [2, 5, 6], 4)[:, None].astype(float),
+                  ["mode"], "FlightMode")
+    meshcat = Meshcat()
+    meshcat.StartRecording(frames_per_second=30.0)
+    meshcat.StopRecording()
+    recording.add_failsafe_beacon(meshcat, meshcat.get_mutable_recording(), times, positions, mode)
+    meshcat.PublishRecording()
+    cmds = commands(meshcat.StaticHtml())
+    anim = tracks(cmds)
+    assert any(c["type"] == "set_object" and c["path"] == recording.BEACON_PATH for c in cmds)
+    visible = anim[(recording.BEACON_PATH, ".visible")]
+    assert sorted(visible) == list(range(31))
+    assert [k for k in range(31) if visible[k]] == list(range(10, 25))  # 1/3 s to 0.8 s
+    position = anim[(recording.BEACON_PATH, ".position")]
+    for k in (0, 12, 30):
+        np.testing.assert_allclose(position[k], positions[k] + [0, 0, recording.BEACON_HEIGHT_M])
 
 
 def test_trail_reuses_a_fixed_pool(monkeypatch):

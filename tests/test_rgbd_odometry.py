@@ -11,12 +11,16 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from systems.frames import R_x
+from pydrake.systems.framework import DiagramBuilder
+
 from systems.dense_odometry import DenseOdometryParams
+from systems.imu_preintegration import ImuPreintegration
 from systems.rgbd_odometry import RgbdOdometry, RgbdOdometryParams
 
 W, H, F, Z, FPS = 160, 120, 150.0, 2.0, 30.0
 SPEED = 0.4  # m/s along x_C: exactly F SPEED / (Z FPS) = 1 px per frame (no resampling blur)
 K = np.array([[F, 0, W / 2], [0, F, H / 2], [0, 0, 1.0]])
+IMU_DT = 0.002
 
 
 def _texture(seed=0):
@@ -38,21 +42,33 @@ def _frame(shift_x_px):
 
 
 class Rig:
-    """One RgbdOdometry stepped frame by frame with fixed inputs."""
+    """One RgbdOdometry, fed by its IMU preintegration, stepped frame by frame with fixed
+    inputs."""
 
-    def __init__(self, R_QC=np.eye(3), p_QC=np.zeros(3), gyro_initial_guess=True):
+    def __init__(self, R_QC=np.eye(3), p_QC=np.zeros(3), gyro_initial_guess=True, **health):
         # these small images are tracked down to full resolution
         params = RgbdOdometryParams(dense=DenseOdometryParams(finest_level=0),
-                                    gyro_initial_guess=gyro_initial_guess)
-        self.system = RgbdOdometry(params, K, W, H, 1 / FPS, 0.0, R_QC, p_QC)
-        self.simulator = Simulator(self.system)
-        self.context = self.simulator.get_mutable_context()
+                                    gyro_initial_guess=gyro_initial_guess, **health)
+        builder = DiagramBuilder()
+        self.system = builder.AddSystem(RgbdOdometry(params, K, W, H, 1 / FPS, 0.0, R_QC, p_QC, IMU_DT))
+        imu = builder.AddSystem(ImuPreintegration(IMU_DT))
+        builder.Connect(imu.get_output_port(), self.system.GetInputPort("imu_integral"))
+        for name in ("omega_hat", "phi_theta_hat"):
+            builder.ExportInput(imu.GetInputPort(name), name)
+            builder.ConnectInput(name, self.system.GetInputPort(name))
+        builder.ExportInput(imu.GetInputPort("a_m"), "a_m")
+        for name in ("color_image", "depth_image"):
+            builder.ExportInput(self.system.GetInputPort(name), name)
+        self.diagram = builder.Build()
+        self.simulator = Simulator(self.diagram)
+        self.root = self.simulator.get_mutable_context()
+        self.context = self.system.GetMyContextFromRoot(self.root)
         self.inputs(omega=np.zeros(3), phi_theta=np.zeros(2))
         self.k = 0
 
     def inputs(self, omega, phi_theta, a_m=(0.0, 0.0, -9.81)):
         for name, value in (("omega_hat", omega), ("phi_theta_hat", phi_theta), ("a_m", a_m)):
-            self.system.GetInputPort(name).FixValue(self.context, np.asarray(value, dtype=float))
+            self.diagram.GetInputPort(name).FixValue(self.root, np.asarray(value, dtype=float))
 
     def step(self, gray, depth_value=Z):
         color = ImageRgba8U(W, H)
@@ -60,12 +76,13 @@ class Rig:
         color.mutable_data[:, :, 3] = 255
         depth = ImageDepth32F(W, H)
         depth.mutable_data[:] = depth_value
-        self.system.GetInputPort("color_image").FixValue(self.context, color)
-        self.system.GetInputPort("depth_image").FixValue(self.context, depth)
+        self.diagram.GetInputPort("color_image").FixValue(self.root, color)
+        self.diagram.GetInputPort("depth_image").FixValue(self.root, depth)
         self.simulator.AdvanceTo((self.k + 0.5) / FPS)  # fires the frame event at k / FPS
         self.k += 1
         return {name: self.system.GetOutputPort(name).Eval(self.context).copy()
-                for name in ("v_hat", "valid", "odometry_failures")}
+                for name in ("v_hat", "valid", "odometry_failures", "sigma_v",
+                             "time_since_frame", "accel_bias_hat")}
 
 
 def _fly_right(rig, speed, frames):
@@ -117,14 +134,92 @@ def test_bad_frames_are_flagged_counted_and_bridged(bad):
     np.testing.assert_allclose(out["v_hat"], [speed, 0, 0], atol=0.03)
 
 
-def test_long_outage_decays_to_zero():
-    rig = Rig()
+#: the rigs' IMU reads no acceleration while the first frames jump to a velocity: the
+#: tests of the propagation turn the bias learning off (a very slow tau_b)
+NO_BIAS_LEARNING = {"bias_time_constant_s": 1e12}
+
+
+def test_long_outage_is_propagated_and_flagged_not_decayed():
+    rig = Rig(**NO_BIAS_LEARNING)
     for k in range(20):
-        rig.step(_frame(k * 1.0))
-    for _ in range(90):  # 3 s without depth: IMU bridge for 1 s, then decay (0.5 s)
+        out = rig.step(_frame(k * 1.0))
+    assert out["sigma_v"][0] == pytest.approx(rig.system.params.sigma_odometry_mps)
+    v_last, t_trusted = out["v_hat"], 19 / FPS
+    for k in range(20, 110):  # 3 s without depth, level flight, the accelerometer reads gravity
         out = rig.step(_frame(0.0), depth_value=np.nan)
-    assert np.linalg.norm(out["v_hat"]) < SPEED * np.exp(-3.0)
-    assert out["odometry_failures"][0] == 90
+    np.testing.assert_allclose(out["v_hat"], v_last, atol=1e-9)
+    np.testing.assert_allclose(v_last, [SPEED, 0, 0], atol=0.01)
+    assert out["valid"][0] == 0.0 and out["odometry_failures"][0] == 90
+    since = 109 / FPS - t_trusted
+    assert out["time_since_frame"][0] == pytest.approx(since)
+    p = rig.system.params
+    expected = np.sqrt(p.sigma_odometry_mps ** 2 + p.accel_noise_std_mps2 ** 2 * since * IMU_DT
+                       + (p.accel_bias_uncertainty_mps2 * since) ** 2)
+    assert out["sigma_v"][0] == pytest.approx(expected)
+
+
+def test_propagation_turns_the_velocity_with_the_yaw():
+    # H yaws with the vehicle: a constant world velocity turns by -psi_dot t in H
+    rig = Rig(**NO_BIAS_LEARNING)
+    for k in range(20):
+        v_last = rig.step(_frame(k * 1.0))["v_hat"]
+    psi_dot = 0.6
+    rig.inputs(omega=[0.0, 0.0, psi_dot], phi_theta=[0.0, 0.0])
+    for k in range(20, 35):
+        out = rig.step(np.full((H, W), 128, np.uint8))
+    # the yaw the 500 Hz preintegration summed up to this frame (0 before the turn)
+    turn = rig.context.get_abstract_state(0).get_value().value.imu_last[0]
+    assert turn == pytest.approx(psi_dot * 15 / FPS, rel=0.05)
+    c, s = np.cos(turn), np.sin(turn)
+    np.testing.assert_allclose(out["v_hat"], [c * v_last[0] + s * v_last[1],
+                                              -s * v_last[0] + c * v_last[1], v_last[2]], atol=1e-9)
+
+
+def test_the_acceleration_bias_is_learnt_and_removed():
+    # the accelerometer reads 0.2 m/s^2 forward while the camera sees a constant velocity
+    rig = Rig(bias_time_constant_s=2.0)
+    rig.inputs(omega=np.zeros(3), phi_theta=np.zeros(2), a_m=(0.2, 0.0, -9.81))
+    out = _fly_right(rig, SPEED, 240)  # 8 s = 4 tau_b
+    assert out["accel_bias_hat"][0] == pytest.approx(0.2, abs=0.01)
+    for k in range(240, 270):  # 1 s textureless: the bias estimate keeps the velocity
+        out = rig.step(np.full((H, W), 128, np.uint8))
+    assert abs(out["v_hat"][0] - SPEED) < 0.03
+    unlearnt = 0.2 * 30 / FPS  # the drift without the bias estimate
+    assert abs(out["v_hat"][0] - SPEED) < unlearnt / 5
+
+
+def test_a_wrong_relock_is_rejected_and_consistent_frames_restore_trust():
+    rig = Rig(**NO_BIAS_LEARNING)
+    px = F * SPEED / (Z * FPS)
+    for k in range(20):
+        v_last = rig.step(_frame(k * px))["v_hat"]
+    for k in range(20, 35):  # 0.5 s textureless: older than max_reference_age_s
+        out = rig.step(np.full((H, W), 128, np.uint8))
+    sigma_gap = out["sigma_v"][0]
+    # frames that move backwards at 1.2 m/s: tracked, but far from the IMU's 0.4 m/s
+    failures = out["odometry_failures"][0]
+    for k in range(35, 45):
+        out = rig.step(_frame(300 - (k - 35) * 3 * px))
+        assert out["valid"][0] == 0.0
+        np.testing.assert_allclose(out["v_hat"], v_last, atol=1e-9)
+    assert out["odometry_failures"][0] == failures + 10
+    assert out["sigma_v"][0] > sigma_gap
+    # then frames consistent with the IMU: the first re-initialises, then accepted
+    outs = [rig.step(_frame(k * px)) for k in range(45, 52)]
+    assert outs[0]["valid"][0] == 0.0
+    assert all(o["valid"][0] == 1.0 for o in outs[2:])
+    np.testing.assert_allclose(outs[-1]["v_hat"], [SPEED, 0, 0], atol=0.03)
+    p = rig.system.params
+    assert outs[-1]["sigma_v"][0] == pytest.approx(p.sigma_odometry_mps)
+    assert outs[-1]["time_since_frame"][0] == 0.0
+
+
+@pytest.mark.parametrize("field, value", [("sigma_odometry_mps", 0.0), ("recovery_frames", 0),
+                                          ("recovery_gate_chi2", float("nan")),
+                                          ("accel_bias_uncertainty_mps2", -1.0)])
+def test_invalid_health_parameters_are_named(field, value):
+    with pytest.raises(ValueError, match=field):
+        RgbdOdometryParams(**{field: value}).validate()
 
 
 def test_memory_is_replaced_never_mutated():

@@ -117,3 +117,25 @@ def test_tracker_is_linearisable():
     expected = 0.021 * (6.0 + 2.0 * 0.002) / (4 * 0.016)
     np.testing.assert_allclose(linear.B()[10:14, 0], [-expected, expected, -expected, expected])
     np.testing.assert_allclose(linear.C()[:, 10:14], np.eye(4))
+
+
+def test_failsafe_hold_freezes_the_velocity_integrators_and_level_zeroes_the_tilt():
+    """FAILSAFE_HOLD: the integral of the velocity error stops (the command of a step
+    stays the first step's); FAILSAFE_LEVEL: no tilt whatever the velocity error, the
+    vertical loop still acting (thrust m (g + k_p e_z))."""
+    from systems.velocity_tracker import FAILSAFE_HOLD, FAILSAFE_LEVEL, FAILSAFE_NONE
+
+    params = VelocityTrackerParams(k_d=[0.0, 0.0, 0.0])
+    tracker = VelocityTracker(params, VEHICLE)
+    outs = {}
+    for failsafe in (FAILSAFE_NONE, FAILSAFE_HOLD):
+        context = _tracker_context(tracker, v_r=(0.3, 0, 0))
+        tracker.GetInputPort("failsafe").FixValue(context, [failsafe])
+        outs[failsafe] = [_step(tracker, context)["attitude_reference"][1] for _ in range(50)]
+    assert outs[FAILSAFE_HOLD] == [outs[FAILSAFE_HOLD][0]] * 50
+    assert outs[FAILSAFE_NONE][-1] < outs[FAILSAFE_NONE][0] < 0  # the integral pitches further
+    context = _tracker_context(tracker, v_r=(0.3, -0.2, -0.1))
+    tracker.GetInputPort("failsafe").FixValue(context, [FAILSAFE_LEVEL])
+    out = _step(tracker, context, 20)
+    np.testing.assert_array_equal(out["attitude_reference"], [0.0, 0.0])
+    assert sum(out["rotor_command"]) == pytest.approx(1.0 * (G + 3.0 * 0.1))

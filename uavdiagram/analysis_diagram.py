@@ -44,7 +44,7 @@ def simulate_yaw_sine(config: ScenarioConfig, amplitude: float, omega: float, du
     plant.Finalize()
     vehicle = add_actuation_and_imu(builder, plant, model, config.vehicle, config.imu.period_s, R_QC, p_QC)
     onboard = add_onboard_estimation(w, vehicle)
-    v_hat = add_ideal_velocity_source(w, vehicle)
+    v_hat = add_ideal_velocity_source(w, vehicle).v_hat
     sine = w.add("pan_scanning", Sine(amplitude, omega, 0.0, 1))
     zero_velocity = w.add("v_r", ConstantVectorSource(np.zeros(3)))
     enable = w.add("enable", ConstantVectorSource([1.0]))

@@ -166,6 +166,9 @@ class FaultConfig:
     e.g. a 0.05 m depth outlier."""
     missing: bool = False
     """Images only: no frame arrives inside the window (the image is empty, 0 x 0)."""
+    offset: bool = False
+    """Vector signals only: ``value`` is added to the signal instead of replacing it
+    (a bias step, e.g. 0.05 rad/s on imu.omega_m)."""
 
 
 @dataclass
@@ -251,6 +254,8 @@ class ScenarioConfig:
             if (fault.pixel or fault.missing) and isinstance(FAULT_SIGNALS[fault.signal], int):
                 raise ValueError(f"faults: 'pixel' and 'missing' apply to camera images, "
                                  f"not to {fault.signal!r}")
+            if fault.offset and not isinstance(FAULT_SIGNALS[fault.signal], int):
+                raise ValueError(f"faults: 'offset' applies to vector signals, not to {fault.signal!r}")
 
 
 def _validate_nested(config) -> None:

@@ -1,8 +1,9 @@
 """Builds the simulation diagram of a scenario (DESIGN.md, 'Simulation diagram').
 
     operator --> supervisor --> tracker --> motors --> propellers --> plant
-                    ^             ^  ^                                  |
-       velocity source ----------+  attitude filter <-- IMU model <-- Drake IMU
+                    ^    |          ^  ^                                |
+                    |    +-- failsafe: tracker, haptic cue, operator view
+    velocity source (v_hat, sigma_v) +  attitude filter <-- IMU model <-- Drake IMU
                                                                         |
     RgbdSensor --> depth-noise model              SceneGraph --> proximity monitor
 
@@ -28,11 +29,13 @@ from pydrake.systems.sensors import RgbdSensor
 
 from systems.depth_noise import DepthNoiseModel
 from systems.flight_supervisor import FlightSupervisor, SupervisorParams
+from systems.imu_preintegration import ImuPreintegration
 from systems.proximity_monitor import ProximityMonitor
 from systems.rgbd_odometry import RgbdOdometry
 from systems.velocity_script import VelocityScript
 from uavdiagram.config import ScenarioConfig
-from uavdiagram.flight_core import add_ideal_velocity_source, add_onboard_estimation, add_tracker
+from uavdiagram.flight_core import (VelocitySource, add_ideal_velocity_source, add_onboard_estimation,
+                                    add_tracker)
 from uavdiagram.haptic_operator import add_haptic_operator
 from uavdiagram.live_map import LiveMapParticles
 from uavdiagram.obstacles import add_obstacle_avoidance
@@ -89,8 +92,10 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     imu, attitude = onboard.imu, onboard.attitude
 
     camera = _add_camera(w, scene_graph, plant, model) if config.camera.enabled else None
-    v_hat = w.source("velocity_source.v_hat", _add_velocity_source(w, camera, vehicle, onboard))
+    velocity = _add_velocity_source(w, camera, vehicle, onboard)
+    v_hat = w.source("velocity_source.v_hat", velocity.v_hat)
     supervisor = w.add("supervisor", FlightSupervisor(supervisor_params(config)))
+    failsafe = supervisor.GetOutputPort("failsafe")
     v_command, psi_dot_command, psi_dot_operator = _add_operator(w, vehicle, onboard, v_hat, supervisor)
     w.log("v_d", v_command, _xyz("v_d"), "m/s (H)")
     if camera is not None and config.obstacles.enabled:
@@ -100,13 +105,15 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
         map_cells = (w.systems["obstacle_map"].GetOutputPort("cell_nearest")
                      if "obstacle_map" in w.systems else None)
         add_visual_feedback(w, camera.color_image, camera.K, vehicle, onboard, psi_dot_operator,
-                            map_cells, video_dir if config.output.operator_video else None)
+                            map_cells, failsafe, video_dir if config.output.operator_video else None)
     builder.Connect(v_command, supervisor.GetInputPort("v_command"))
     builder.Connect(psi_dot_command, supervisor.GetInputPort("psi_dot_command"))
     builder.Connect(v_hat, supervisor.GetInputPort("v_hat"))
+    builder.Connect(velocity.sigma_v, supervisor.GetInputPort("sigma_v"))
 
     tracker = add_tracker(w, vehicle, onboard, supervisor.GetOutputPort("v_r"),
-                          supervisor.GetOutputPort("psi_dot_r"), supervisor.GetOutputPort("enable"), v_hat)
+                          supervisor.GetOutputPort("psi_dot_r"), supervisor.GetOutputPort("enable"), v_hat,
+                          supervisor.GetOutputPort("tracker_failsafe"))
 
     vehicle_geometries = [g for b in plant.GetBodyIndices(model)
                           for g in plant.GetCollisionGeometriesForBody(plant.get_body(b))]
@@ -121,7 +128,9 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     w.log("v_r", supervisor.GetOutputPort("v_r"), _xyz("v_r"), "m/s (H)")
     w.log("psi_dot_r", supervisor.GetOutputPort("psi_dot_r"), ["psi_dot_r"], "rad/s")
     w.log("mode", supervisor.GetOutputPort("mode"), ["mode"], "FlightMode")
+    w.log("failsafe", failsafe, ["failsafe"], "0 none, 1 HOLD, 2 FAILSAFE_LANDING")
     w.log("v_hat", v_hat, _xyz("v_hat"), "m/s (H)")
+    w.log("velocity_sigma", velocity.sigma_v, ["sigma_v"], "m/s")
     w.log("phi_theta_hat", attitude.GetOutputPort("phi_theta"), ["phi_hat", "theta_hat"], "rad")
     w.log("omega_hat", attitude.GetOutputPort("omega_hat"), _xyz("omega_hat"), "rad/s (Q)")
     w.log("a_m", imu.GetOutputPort("a_m"), _xyz("a_m"), "m/s^2 (Q)")
@@ -182,8 +191,8 @@ def _add_camera(w: Wiring, scene_graph, plant, model) -> _Camera:
                    w.source("camera.depth_image", depth_noise.GetOutputPort("depth_image")), K)
 
 
-def _add_velocity_source(w: Wiring, camera: _Camera, vehicle: Vehicle, onboard) -> OutputPort:
-    """^H v_hat_Q: the RGB-D odometry (Sec. IV) or the labelled ideal baseline."""
+def _add_velocity_source(w: Wiring, camera: _Camera, vehicle: Vehicle, onboard) -> VelocitySource:
+    """^H v_hat_Q and its health: the RGB-D odometry (Sec. IV) or the labelled ideal baseline."""
     if w.config.velocity_source.kind == "odometry":
         return _add_odometry(w, camera, vehicle, onboard.attitude, onboard.a_m)
     return add_ideal_velocity_source(w, vehicle)
@@ -205,22 +214,32 @@ def _add_operator(w: Wiring, vehicle: Vehicle, onboard, v_hat: OutputPort, super
     if w.config.operator.kind == "haptic":
         operator = add_haptic_operator(w, vehicle.R_QC, v_hat, onboard.attitude.GetOutputPort("psi_dot_hat"))
         w.builder.Connect(supervisor.GetOutputPort("pan_gate"), operator.reference.GetInputPort("pan_gate"))
+        w.builder.Connect(supervisor.GetOutputPort("failsafe"), operator.feedback.GetInputPort("failsafe"))
         return operator.v_command, operator.psi_dot_command, operator.psi_dot_d
     script = w.add("operator", VelocityScript(w.config.operator.script))
     return script.GetOutputPort("v_d"), script.GetOutputPort("psi_dot_d"), script.GetOutputPort("psi_dot_d")
 
 
-def _add_odometry(w: Wiring, camera: _Camera, vehicle: Vehicle, attitude, a_m: OutputPort) -> OutputPort:
-    """The RGB-D odometry velocity estimate (Sec. IV), one IMU period after each frame."""
-    rgbd = w.config.camera.rgbd
+def _add_odometry(w: Wiring, camera: _Camera, vehicle: Vehicle, attitude, a_m: OutputPort) -> VelocitySource:
+    """The RGB-D odometry velocity estimate (Sec. IV), one IMU period after each frame, with
+    the IMU preintegrated at its rate for the propagation between frames."""
+    rgbd, imu_period = w.config.camera.rgbd, w.config.imu.period_s
+    preintegration = w.add("imu_preintegration", ImuPreintegration(imu_period))
     odometry = w.add("velocity_source", RgbdOdometry(
         w.config.velocity_source.odometry, camera.K, rgbd.width, rgbd.height, 1.0 / rgbd.fps,
-        w.config.imu.period_s, vehicle.R_QC, vehicle.p_QC))
+        imu_period, vehicle.R_QC, vehicle.p_QC, imu_period))
+    w.builder.Connect(a_m, preintegration.GetInputPort("a_m"))
+    for name, source in (("omega_hat", "omega_hat"), ("phi_theta_hat", "phi_theta")):
+        source = attitude.GetOutputPort(source)
+        w.builder.Connect(source, preintegration.GetInputPort(name))
+        w.builder.Connect(source, odometry.GetInputPort(name))
+    w.builder.Connect(preintegration.get_output_port(), odometry.GetInputPort("imu_integral"))
     w.builder.Connect(camera.color_image, odometry.GetInputPort("color_image"))
     w.builder.Connect(camera.depth_image, odometry.GetInputPort("depth_image"))
-    w.builder.Connect(attitude.GetOutputPort("omega_hat"), odometry.GetInputPort("omega_hat"))
-    w.builder.Connect(attitude.GetOutputPort("phi_theta"), odometry.GetInputPort("phi_theta_hat"))
-    w.builder.Connect(a_m, odometry.GetInputPort("a_m"))
     w.log("odometry_valid", odometry.GetOutputPort("valid"), ["valid"], "1")
     w.log("odometry_failures", odometry.GetOutputPort("odometry_failures"), ["count"], "1")
-    return odometry.GetOutputPort("v_hat")
+    w.log("odometry_time_since_frame", odometry.GetOutputPort("time_since_frame"), ["time_since_frame"], "s")
+    w.log("accel_bias_hat", odometry.GetOutputPort("accel_bias_hat"), _xyz("b_hat"), "m/s^2 (H)")
+    w.log("imu_integral", preintegration.get_output_port(), ["psi", "V_x", "V_y", "V_z", "skipped"],
+          "rad, m/s (H_0), 1")
+    return VelocitySource(odometry.GetOutputPort("v_hat"), odometry.GetOutputPort("sigma_v"))

@@ -39,24 +39,36 @@ def add_onboard_estimation(w: Wiring, vehicle: Vehicle) -> OnboardEstimation:
     return OnboardEstimation(imu, attitude, a_m, omega_m)
 
 
+@dataclass
+class VelocitySource:
+    """^H v_hat_Q and its health: ``sigma_v``, the 1-sigma error per component [m/s]."""
+
+    v_hat: OutputPort
+    sigma_v: OutputPort
+
+
 def add_tracker(w: Wiring, vehicle: Vehicle, onboard: OnboardEstimation, v_r: OutputPort,
-                psi_dot_r: OutputPort, enable: OutputPort, v_hat: OutputPort) -> VelocityTracker:
-    """The velocity tracker on the onboard estimates, commanding the motors."""
+                psi_dot_r: OutputPort, enable: OutputPort, v_hat: OutputPort,
+                failsafe: OutputPort | None = None) -> VelocityTracker:
+    """The velocity tracker on the onboard estimates, commanding the motors (with the
+    supervisor's ``failsafe`` when given)."""
     builder = w.builder
     tracker = w.add("tracker", VelocityTracker(w.config.tracker, vehicle.nominal))
     for name, port in (("v_r", v_r), ("psi_dot_r", psi_dot_r), ("enable", enable), ("v_hat", v_hat),
                        ("phi_theta_hat", onboard.attitude.GetOutputPort("phi_theta")),
                        ("omega_hat", onboard.attitude.GetOutputPort("omega_hat"))):
         builder.Connect(port, tracker.GetInputPort(name))
+    if failsafe is not None:
+        builder.Connect(failsafe, tracker.GetInputPort("failsafe"))
     builder.Connect(tracker.GetOutputPort("rotor_command"), vehicle.motors.get_input_port())
     return tracker
 
 
-def add_ideal_velocity_source(w: Wiring, vehicle: Vehicle) -> OutputPort:
+def add_ideal_velocity_source(w: Wiring, vehicle: Vehicle) -> VelocitySource:
     """The labelled ``ideal`` baseline: true ^H v_Q + seeded noise, sampled and delayed."""
     ideal = w.config.velocity_source.ideal
     velocity = w.add("velocity_source", IdealVelocitySource(ideal))
     w.builder.Connect(vehicle.plant.get_state_output_port(vehicle.model_instance),
                       velocity.GetInputPort("body_state"))
     w.builder.Connect(w.noise("velocity_noise", 3, ideal.period_s), velocity.GetInputPort("noise"))
-    return velocity.GetOutputPort("v_hat")
+    return VelocitySource(velocity.GetOutputPort("v_hat"), velocity.GetOutputPort("sigma_v"))

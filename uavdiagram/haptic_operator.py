@@ -39,6 +39,7 @@ class HapticOperator:
     """The operator's own yaw-rate command (eq. 3), without the pan."""
     reference: ReferenceGenerator
     device: HapticDevice
+    feedback: HapticFeedback
 
 
 def reference_params(config: ScenarioConfig, R_QC: np.ndarray) -> ReferenceGeneratorParams:
@@ -86,4 +87,4 @@ def add_haptic_operator(w: Wiring, R_QC: np.ndarray, v_hat: OutputPort,
     w.log("psi_bar_s", reference.GetOutputPort("psi_bar_s"), ["psi_bar_s"], "rad")
     return HapticOperator(reference.GetOutputPort("v_r"), reference.GetOutputPort("psi_dot_r"),
                           reference.GetOutputPort("psi_dot_d"),
-                          reference, device)
+                          reference, device, feedback)

@@ -6,7 +6,7 @@ here for evaluation only.
 
 import numpy as np
 
-from systems.flight_supervisor import FlightMode
+from systems.flight_supervisor import AIRBORNE_MODES, FlightMode
 from systems.proximity_monitor import D_FLOOR, D_OBSTACLE, FLOOR_CONTACTS, OBSTACLE_CONTACTS
 from uavdiagram.signals import Signal
 
@@ -33,11 +33,20 @@ def flying_mask(signals: dict[str, Signal], t: np.ndarray, settle_s: float = 1.0
     return flying & (t >= t_enter + settle_s)
 
 
+#: modes in which the vehicle flies at height: a floor contact there is a collision
+AT_HEIGHT_MODES = (FlightMode.FLYING, FlightMode.HOLD)
+
+
+def in_modes(signals: dict[str, Signal], t: np.ndarray, modes) -> np.ndarray:
+    """Whether the supervisor's mode at each time ``t`` is one of ``modes``."""
+    return np.isin(signals["mode"].at(t)[:, 0], [float(m) for m in modes])
+
+
 def true_distance(signals: dict[str, Signal]) -> np.ndarray:
     """Ground-truth distance from O_Q to the surroundings at the proximity samples (paper
     Fig. 8): obstacles, walls and ceiling, and the floor once flying (evaluation only)."""
     prox = signals["proximity"]
-    airborne = signals["mode"].at(prox.t)[:, 0] == FlightMode.FLYING
+    airborne = in_modes(signals, prox.t, AT_HEIGHT_MODES)
     d_true = prox.data[:, D_OBSTACLE].copy()
     d_true[airborne] = np.minimum(d_true[airborne], prox.data[airborne, D_FLOOR])
     return d_true
@@ -137,6 +146,53 @@ def _haptic_metrics(signals: dict[str, Signal]) -> dict:
     return {"haptic_force_max_N": float(norm[i]), "haptic_force_max_time_s": float(tau.t[i])}
 
 
+def _failsafe_metrics(signals: dict[str, Signal], config, t: np.ndarray) -> dict:
+    """The failsafe and the estimate over the whole flight, faults included (evaluation
+    only): HOLD and FAILSAFE_LANDING episodes; the largest true speed while the estimate
+    is untrusted (the supervisor's test on sigma_v, or a failsafe mode); the largest
+    velocity estimate error while airborne, and outside the fault windows (each extended
+    by ``FAULT_SETTLE_S``); the largest height error against the commanded height (the
+    height when FLYING starts plus the integral of -v_r_z while at height)."""
+    mode = signals["mode"].at(t)[:, 0]
+    metrics = {"failsafe_holds": _episodes(mode == FlightMode.HOLD),
+               "failsafe_landings": _episodes(mode == FlightMode.FAILSAFE_LANDING)}
+    airborne = in_modes(signals, t, AIRBORNE_MODES)
+    if not airborne.any():
+        return metrics
+    v_true = signals["true_v_H"].at(t)
+    error = np.linalg.norm(signals["v_hat"].at(t) - v_true, axis=1)
+    error = np.where(np.isfinite(error), error, np.inf)
+    limit = config.supervisor.max_velocity_sigma_mps
+    sigma = signals["velocity_sigma"].at(t)[:, 0]
+    untrusted = in_modes(signals, t, (FlightMode.HOLD, FlightMode.FAILSAFE_LANDING))
+    if limit is not None:
+        untrusted |= ~(sigma <= limit)
+    untrusted &= airborne
+    outside = airborne.copy()
+    for fault in config.faults:
+        outside &= ~((t >= fault.start_s) & (t < fault.end_s + FAULT_SETTLE_S))
+    speed = np.linalg.norm(v_true, axis=1)
+    metrics.update(
+        max_speed_during_estimate_loss_mps=float(np.max(speed[untrusted])) if untrusted.any() else 0.0,
+        max_velocity_error_mps=float(np.max(error[airborne])),
+        max_velocity_error_outside_faults_mps=float(np.max(error[outside])) if outside.any()
+        else float("nan"))
+    at_height = in_modes(signals, t, AT_HEIGHT_MODES)
+    if at_height.any():
+        dt = np.diff(t, prepend=t[0])
+        # every commanded climb or descent once airborne, the failsafe landing's included
+        climb = np.cumsum(np.where(airborne, -signals["v_r"].at(t)[:, 2] * dt, 0.0))
+        height = signals["true_position"].at(t)[:, 2]  # W is z-up
+        i0 = int(np.argmax(at_height))
+        commanded = height[i0] + climb - climb[i0]
+        metrics["height_error_max_m"] = float(np.max(np.abs(height - commanded)[at_height]))
+    return metrics
+
+
+#: the velocity error is judged from this long after a fault window ends [s]
+FAULT_SETTLE_S = 0.5
+
+
 def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> dict:
     """The metrics of one run of ``config``."""
     t = signals["body_state"].t
@@ -150,8 +206,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
     rotor = signals["rotor_command"].data
 
     prox = signals["proximity"]
-    mode_p = signals["mode"].at(prox.t)[:, 0]
-    airborne = mode_p == FlightMode.FLYING
+    airborne = in_modes(signals, prox.t, AT_HEIGHT_MODES)
     obstacle_contact = prox.data[:, OBSTACLE_CONTACTS] > 0
     floor_contact_in_flight = (prox.data[:, FLOOR_CONTACTS] > 0) & airborne
     d_true = true_distance(signals)
@@ -174,6 +229,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
         **obstacle,
         **_pan_metrics(signals, config, t, flying),
         **_haptic_metrics(signals),
+        **_failsafe_metrics(signals, config, t),
         "flying_time_s": float(np.count_nonzero(flying_mask(signals, t, 0.0)) * np.mean(np.diff(t)))
         if t.size > 1 else 0.0,
         "final_mode": FlightMode(int(signals["mode"].data[-1, 0])).name,

@@ -12,11 +12,14 @@ from the logged ground-truth body state onto the same frames:
 - a trail of the vehicle's past positions, one sphere every ``TRAIL_PERIOD_S``;
 - the obstacle map (Sec. V): each cell's nearest particle (the logged ``map_cells``,
   in H) placed in the world at the vehicle's logged pose, coloured by its age;
+- a failsafe beacon: a red sphere ``BEACON_HEIGHT_M`` above the vehicle, shown at the
+  frames where the logged ``mode`` is HOLD or FAILSAFE_LANDING (the velocity estimate
+  is lost);
 
 then hides the ceiling, aims the initial view at the flown path and writes the HTML.
 
 Meshcat animations cannot add or remove objects (only the last ``SetObject`` of a
-path survives), so both additions are a fixed set of objects whose transforms and
+path survives), so every addition is a fixed set of objects whose transforms and
 ``visible`` flags are animated. Everything added lives under ``RECORDING_PREFIX``.
 """
 
@@ -28,6 +31,7 @@ from pydrake.geometry import Meshcat, MeshcatAnimation, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.sensors import CameraConfig
 
+from systems.flight_supervisor import FlightMode
 from systems.frames import R_WB_from_quaternion, R_WH, X_BC, psi_from_quaternion_WB
 from systems.obstacle_map import unpack_particles
 from uavdiagram.config import CameraSettings
@@ -51,6 +55,13 @@ TRAIL_RGBA = Rgba(1.0, 0.5, 0.0, 1.0)
 TRAIL_RADIUS_M = 0.025
 PARTICLES_PATH = f"{RECORDING_PREFIX}/obstacle_map"
 PARTICLE_RADIUS_M = 0.03
+BEACON_PATH = f"{RECORDING_PREFIX}/failsafe_beacon"
+BEACON_RGBA = Rgba(1.0, 0.05, 0.05, 1.0)
+BEACON_RADIUS_M = 0.08
+BEACON_HEIGHT_M = 0.35
+"""Height of the beacon's centre above O_Q, along world z [m]."""
+#: modes in which the beacon is shown
+_FAILSAFE_MODES = (FlightMode.HOLD, FlightMode.FAILSAFE_LANDING)
 TRAIL_PERIOD_S = 0.25
 """Time between two trail spheres [s]."""
 TRAIL_POOL = 120
@@ -66,8 +77,9 @@ VIEW_MIN_DISTANCE_M = 7.0
 def write_recording(meshcat: Meshcat, signals: dict[str, Signal], vehicle: Vehicle,
                     camera: CameraSettings, path: Path) -> None:
     """Stops ``meshcat``'s recording, adds the camera frustum and the trail from
-    ``signals["body_state"]``, hides the ceiling, sets the initial view and writes the
-    standalone HTML to ``path``."""
+    ``signals["body_state"]`` (and the map particles and the failsafe beacon when
+    ``map_cells`` and ``mode`` are logged), hides the ceiling, sets the initial view and
+    writes the standalone HTML to ``path``."""
     meshcat.StopRecording()
     meshcat.Delete(LIVE_MAP_PATH)  # the live point cloud is not animated; the pool below is
     animation = meshcat.get_mutable_recording()
@@ -78,6 +90,8 @@ def write_recording(meshcat: Meshcat, signals: dict[str, Signal], vehicle: Vehic
     add_trail(meshcat, animation, times, positions)
     if "map_cells" in signals:
         add_map_particles(meshcat, animation, signals["map_cells"], signals["body_state"])
+    if "mode" in signals:
+        add_failsafe_beacon(meshcat, animation, times, positions, signals["mode"])
     for name in HIDDEN_IN_RECORDING:
         if meshcat.HasPath(f"{VISUALIZER_PREFIX}/{name}"):
             meshcat.SetProperty(f"{VISUALIZER_PREFIX}/{name}", "visible", False)
@@ -178,6 +192,19 @@ def add_map_particles(meshcat: Meshcat, animation: MeshcatAnimation, map_cells: 
             if now[c, cell] != shown[c, cell]:
                 animation.SetProperty(k, path, "visible", bool(now[c, cell]))
         shown = now
+
+
+def add_failsafe_beacon(meshcat: Meshcat, animation: MeshcatAnimation, times: np.ndarray,
+                        positions: np.ndarray, mode: Signal) -> None:
+    """A sphere ``BEACON_HEIGHT_M`` above the vehicle's ``positions`` at the frames'
+    ``times``, visible at the frames where ``mode`` (the FlightMode number, zero-order
+    hold) is one of the failsafe modes."""
+    meshcat.SetObject(BEACON_PATH, Sphere(BEACON_RADIUS_M), BEACON_RGBA)
+    meshcat.SetProperty(BEACON_PATH, "visible", False)  # the static scene, before playback
+    failsafe = np.isin(np.rint(mode.at(times)[:, 0]), [float(m) for m in _FAILSAFE_MODES])
+    for k, (p, shown) in enumerate(zip(positions, failsafe)):
+        animation.SetTransform(k, BEACON_PATH, RigidTransform(p + [0.0, 0.0, BEACON_HEIGHT_M]))
+        animation.SetProperty(k, BEACON_PATH, "visible", bool(shown))
 
 
 def set_initial_view(meshcat: Meshcat, positions: np.ndarray) -> None:

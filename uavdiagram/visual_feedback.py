@@ -24,10 +24,11 @@ VIDEO_NAME = "operator_view.mp4"
 
 def add_visual_feedback(w: Wiring, color_image: OutputPort, K, vehicle, onboard,
                         psi_dot_operator: OutputPort, map_cells: OutputPort | None,
-                        video_dir: Path | None) -> None:
+                        failsafe: OutputPort, video_dir: Path | None) -> None:
     """Wires the pan compensator (fed the operator's yaw-rate command psi_dot_d too,
-    ``systems/pan_compensator.py``) and the operator view; with ``video_dir``, the video
-    writer (``operator_view.mp4`` and the configured snapshots)."""
+    ``systems/pan_compensator.py``) and the operator view (with the supervisor's
+    ``failsafe`` banner); with ``video_dir``, the video writer (``operator_view.mp4`` and
+    the configured snapshots)."""
     config, builder = w.config, w.builder
     settings, rgbd, tick = config.visual_feedback, config.camera.rgbd, config.imu.period_s
     hfov = 2.0 * math.atan(rgbd.width / (2.0 * K[0, 0]))
@@ -44,6 +45,7 @@ def add_visual_feedback(w: Wiring, color_image: OutputPort, K, vehicle, onboard,
     builder.Connect(color_image, view.GetInputPort("color_image"))
     builder.Connect(compensator.GetOutputPort("px"), view.GetInputPort("px"))
     builder.Connect(onboard.attitude.GetOutputPort("phi_theta"), view.GetInputPort("phi_theta_hat"))
+    builder.Connect(failsafe, view.GetInputPort("failsafe"))
     if map_cells is not None:
         builder.Connect(map_cells, view.GetInputPort("obstacle_particles"))
     if video_dir is not None:

@@ -40,7 +40,7 @@ class Wiring:
         kind = FAULT_SIGNALS[signal]
         for i, fault in enumerate(f for f in self.config.faults if f.signal == signal):
             if isinstance(kind, int):
-                injector = SignalFault(kind, fault.start_s, fault.end_s, fault.value)
+                injector = SignalFault(kind, fault.start_s, fault.end_s, fault.value, fault.offset)
             else:
                 rgbd = self.config.camera.rgbd
                 image = (ImageRgba8U if kind == "color" else ImageDepth32F)(rgbd.width, rgbd.height)
