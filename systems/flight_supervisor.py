@@ -109,10 +109,11 @@ class SupervisorParams:
     failsafe_landing_speed_mps: float = 0.2
     """Descent speed of the failsafe landing [m/s]."""
     failsafe_touchdown_margin_s: float = 1.0
-    """A failsafe landing ends (LANDED, disarmed) at the latest this long after the time
-    the descent from the take-off height needs [s]: the IMU-propagated vertical estimate
-    may miss the touch-down (the impact saturates the accelerometer), and the vehicle
-    must not push on the floor, or bounce off it, on a drifting estimate."""
+    """A landing ends (LANDED, disarmed) at the latest this long after the commanded
+    height, the height gained in the take-off plus every commanded climb and descent
+    since, has reached the floor [s]: an estimate on the IMU alone may miss the
+    touch-down (the impact saturates the accelerometer), and the vehicle must not push
+    on the floor, or bounce off it, on a drifting estimate."""
     failsafe_landing_level: bool = False
     """FAILSAFE_LANDING with the horizontal velocity loop off, the attitude held level
     (True), or still braking on the IMU-propagated estimate as in HOLD (False)."""
@@ -147,8 +148,9 @@ _TAKEOFF_TOLERANCE_M = 0.02
 #: the ``failsafe`` output (what the operator's cues show) in the failsafe modes
 _OPERATOR_FAILSAFE = {FlightMode.HOLD: 1.0, FlightMode.FAILSAFE_LANDING: 2.0}
 
-# state: mode, height gained [m], time spent stopped while landing [s], time in mode [s],
-# time the velocity estimate has been trusted in a row [s]
+# state: mode, height above the resting height [m] (gained in the take-off, then commanded),
+# time spent stopped while landing [s], time in mode [s], time the velocity estimate has
+# been trusted in a row [s]
 _MODE, _HEIGHT, _STOPPED, _IN_MODE, _TRUSTED = range(5)
 
 
@@ -188,9 +190,6 @@ class FlightSupervisor(LeafSystem):
         super().__init__()
         params.validate()
         self.params = params
-        #: the longest a failsafe landing lasts [s] (``failsafe_touchdown_margin_s``)
-        self._failsafe_descent_s = ((params.takeoff_height_m - params.ground_clearance_m)
-                                    / params.failsafe_landing_speed_mps + params.failsafe_touchdown_margin_s)
         self._v_cmd = self.DeclareVectorInputPort("v_command", 3)
         self._psi_dot_cmd = self.DeclareVectorInputPort("psi_dot_command", 1)
         self._v_hat = self.DeclareVectorInputPort("v_hat", 3)
@@ -226,14 +225,17 @@ class FlightSupervisor(LeafSystem):
         x[_STOPPED] = x[_STOPPED] + dt if stopped else 0.0
         return x[_STOPPED] >= p.touchdown_time_s
 
-    def _next_mode(self, x: list, t: float, v_hat, trusted: bool) -> FlightMode:
-        """Advances the mode machine by one period; updates the internal state x."""
+    def _next_mode(self, x: list, t: float, v_hat, trusted: bool, v_r_z: float) -> FlightMode:
+        """Advances the mode machine by one period; updates the internal state x
+        (``v_r_z``: the vertical reference of the last period)."""
         p, dt = self.params, self.params.period_s
         v_z_hat = v_hat[2]
         mode = FlightMode(int(x[_MODE]))
         landing_due = p.landing_time_s is not None and t >= p.landing_time_s
         x[_TRUSTED] = x[_TRUSTED] + dt if trusted else 0.0
         new_mode = mode
+        if mode in (FlightMode.FLYING, FlightMode.HOLD, FlightMode.LANDING, FlightMode.FAILSAFE_LANDING):
+            x[_HEIGHT] -= v_r_z * dt  # NED: a positive v_r_z descends
         if mode == FlightMode.ON_GROUND and t >= p.takeoff_time_s:
             new_mode = FlightMode.TAKEOFF
         elif mode == FlightMode.TAKEOFF:
@@ -254,14 +256,19 @@ class FlightSupervisor(LeafSystem):
             new_mode = FlightMode.FLYING
         elif mode in (FlightMode.LANDING, FlightMode.FAILSAFE_LANDING) and self._touched_down(x, v_z_hat):
             new_mode = FlightMode.LANDED
-        elif mode == FlightMode.FAILSAFE_LANDING and x[_IN_MODE] >= self._failsafe_descent_s:
-            new_mode = FlightMode.LANDED
+        elif mode in (FlightMode.LANDING, FlightMode.FAILSAFE_LANDING) and (
+                x[_HEIGHT] <= -p.failsafe_touchdown_margin_s * self._descent_speed(mode)):
+            new_mode = FlightMode.LANDED  # the commanded descent is past the floor
         if new_mode != mode:
             x[_IN_MODE], x[_STOPPED] = 0.0, 0.0
         else:
             x[_IN_MODE] += dt
         x[_MODE] = float(new_mode)
         return new_mode
+
+    def _descent_speed(self, mode: FlightMode) -> float:
+        p = self.params
+        return p.landing_speed_mps if mode == FlightMode.LANDING else p.failsafe_landing_speed_mps
 
     def _tracker_failsafe(self, mode: FlightMode) -> float:
         """The ``tracker_failsafe`` output in ``mode`` (the tracker's FAILSAFE_* values)."""
@@ -276,7 +283,8 @@ class FlightSupervisor(LeafSystem):
         x = internal.tolist()
         v_hat = self._v_hat.Eval(context).tolist()
         trusted = self.trusted(v_hat, float(self._sigma_v.Eval(context)[0]))
-        mode = self._next_mode(x, context.get_time(), v_hat, trusted)
+        v_r_z = float(discrete_state.get_value(self._outputs[0])[2])
+        mode = self._next_mode(x, context.get_time(), v_hat, trusted, v_r_z)
         tracker_failsafe = self._tracker_failsafe(mode)
         if mode == FlightMode.LANDING and not trusted:
             tracker_failsafe = FAILSAFE_LEVEL

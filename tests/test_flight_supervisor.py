@@ -132,7 +132,7 @@ def test_touchdown_not_declared_before_one_second_in_landing():
     """Estimate already at rest when LANDING starts: a step counts as stopped once more
     than 1 s has passed in LANDING (time in mode (j-1) dt > 1 s -> step j = 335), and
     touch-down needs 0.5 s = ceil(0.5 / 0.003) = 167 stopped steps: LANDED at step 501."""
-    rig = flying_rig()
+    rig = flying_rig(failsafe_touchdown_margin_s=100.0)  # the detector alone
     rig.step_until(FlightMode.LANDING, 0.0)
     for j in range(1, 501):
         mode, v_r, _, enable = rig.step(0.0)
@@ -146,7 +146,7 @@ def test_touchdown_not_declared_before_one_second_in_landing():
 def test_touchdown_needs_touchdown_time_of_continuous_rest():
     """Descending at 0.3 m/s for 2 s, then |v_hat_z| = 0.04 < 0.05 m/s: LANDED after
     167 quiet steps; one sample at 0.06 m/s restarts the count. LANDED is final."""
-    rig = flying_rig()
+    rig = flying_rig(failsafe_touchdown_margin_s=100.0)  # the detector alone
     rig.step_until(FlightMode.LANDING, 0.0)
     for _ in range(667):
         assert rig.step(0.3)[0] == FlightMode.LANDING
@@ -164,7 +164,7 @@ def test_nan_estimate_during_landing_is_not_a_touchdown():
     """A lost estimate is no evidence of rest: 2 s of NaN while descending must neither
     declare touch-down (which would disarm in the air) nor stall the later detection; the
     landing goes on, level while the estimate is untrusted."""
-    rig = flying_rig()
+    rig = flying_rig(failsafe_touchdown_margin_s=100.0)  # the detector alone
     rig.step_until(FlightMode.LANDING, 0.0)
     for _ in range(400):
         rig.step(0.3)
@@ -317,11 +317,13 @@ def test_no_failsafe_when_the_threshold_is_null():
         assert rig.step(0.0)[0] == FlightMode.FLYING
 
 
-def test_a_failsafe_landing_ends_when_the_descent_must_be_over():
+def test_a_landing_ends_when_the_commanded_descent_is_past_the_floor():
     """The estimate may miss the touch-down: with a vertical estimate stuck at the
-    commanded 0.2 m/s, LANDED once the time in the mode, (j - 1) dt, reaches
-    (1.0 - 0.12) / 0.2 + 1.0 = 5.4 s: step j = 1801."""
+    commanded 0.2 m/s, LANDED once the commanded height, the 0.86 m gained in the
+    take-off (1.0 - 0.12 - 0.02 tolerance, to one climb step of 1.5 mm) less 0.2 m/s
+    times the time, is 1 s of descent (0.2 m) below the floor: after
+    (0.86 + 0.2) / (0.2 * 0.003) = 1767 steps (HOLD commands no climb or descent)."""
     rig = flying_rig(landing_time_s=None, hold_timeout_s=0.3)
     rig.sigma_v = 1.0
     rig.step_until(FlightMode.FAILSAFE_LANDING, 0.0)
-    assert rig.step_until(FlightMode.LANDED, 0.2) == 1801
+    assert 1767 <= rig.step_until(FlightMode.LANDED, 0.2) <= 1770
