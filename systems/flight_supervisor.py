@@ -12,8 +12,7 @@ lost). The estimate is untrusted when its 1-sigma error ``sigma_v`` exceeds
 ``max_velocity_sigma_mps`` or it is not finite:
 
     FLYING --(untrusted)--> HOLD --(trusted for resume_after_s)--> FLYING
-    HOLD --(hold_timeout_s, or landing_time_s)--> FAILSAFE_LANDING --(touch-down, or the
-        time the descent needs + failsafe_touchdown_margin_s)--> LANDED
+    HOLD --(hold_timeout_s, or landing_time_s)--> FAILSAFE_LANDING --(touch-down)--> LANDED
     FAILSAFE_LANDING --(trusted for resume_after_s)--> FLYING
 
 HOLD: zero velocity reference, no yaw-rate command, no pan, the tracker's velocity
@@ -28,8 +27,11 @@ less than the level attitude does (the attitude estimate's tilt error times g), 
 keeps braking once the odometry is back (measured: ``analysis/fault_table.py``, README).
 A scheduled LANDING goes on when the estimate is lost (close to the floor the camera
 often is): level (FAILSAFE_LEVEL) while it is untrusted, so that a drifting estimate does
-not push the vehicle sideways at touch-down. Take-off is not guarded: it integrates the
-vertical estimate for a few seconds before any of this applies.
+not push the vehicle sideways at touch-down. Either landing also ends once the commanded
+height (the height gained in the take-off plus every commanded climb and descent since)
+is ``touchdown_margin_s`` of descent below the floor: an estimate on the IMU alone may
+miss the touch-down. Take-off is not guarded: it integrates the vertical estimate for a
+few seconds before any of this applies.
 
 With no altitude sensor onboard, the height gained during take-off is the integral
 of the estimated vertical velocity (valid for the few seconds of a take-off, Sec. III);
@@ -108,7 +110,7 @@ class SupervisorParams:
     """FAILSAFE_LANDING after this long in HOLD [s]."""
     failsafe_landing_speed_mps: float = 0.2
     """Descent speed of the failsafe landing [m/s]."""
-    failsafe_touchdown_margin_s: float = 1.0
+    touchdown_margin_s: float = 1.0
     """A landing ends (LANDED, disarmed) at the latest this long after the commanded
     height, the height gained in the take-off plus every commanded climb and descent
     since, has reached the floor [s]: an estimate on the IMU alone may miss the
@@ -125,7 +127,7 @@ class SupervisorParams:
             raise ValueError("supervisor.max_velocity_sigma_mps must be positive (or null: no "
                              f"failsafe), got {self.max_velocity_sigma_mps!r}")
         for name in ("resume_after_s", "hold_timeout_s", "failsafe_landing_speed_mps",
-                     "failsafe_touchdown_margin_s"):
+                     "touchdown_margin_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"supervisor.{name} must be positive, got {getattr(self, name)!r}")
         if self.takeoff_height_m <= self.ground_clearance_m:
@@ -257,7 +259,7 @@ class FlightSupervisor(LeafSystem):
         elif mode in (FlightMode.LANDING, FlightMode.FAILSAFE_LANDING) and self._touched_down(x, v_z_hat):
             new_mode = FlightMode.LANDED
         elif mode in (FlightMode.LANDING, FlightMode.FAILSAFE_LANDING) and (
-                x[_HEIGHT] <= -p.failsafe_touchdown_margin_s * self._descent_speed(mode)):
+                x[_HEIGHT] <= -p.touchdown_margin_s * self._descent_speed(mode)):
             new_mode = FlightMode.LANDED  # the commanded descent is past the floor
         if new_mode != mode:
             x[_IN_MODE], x[_STOPPED] = 0.0, 0.0
@@ -270,12 +272,14 @@ class FlightSupervisor(LeafSystem):
         p = self.params
         return p.landing_speed_mps if mode == FlightMode.LANDING else p.failsafe_landing_speed_mps
 
-    def _tracker_failsafe(self, mode: FlightMode) -> float:
+    def _tracker_failsafe(self, mode: FlightMode, trusted: bool) -> float:
         """The ``tracker_failsafe`` output in ``mode`` (the tracker's FAILSAFE_* values)."""
         if mode == FlightMode.HOLD or (mode == FlightMode.FAILSAFE_LANDING
                                        and not self.params.failsafe_landing_level):
             return FAILSAFE_HOLD
-        return FAILSAFE_LEVEL if mode == FlightMode.FAILSAFE_LANDING else FAILSAFE_NONE
+        if mode == FlightMode.FAILSAFE_LANDING or (mode == FlightMode.LANDING and not trusted):
+            return FAILSAFE_LEVEL
+        return FAILSAFE_NONE
 
     def _update(self, context, discrete_state):
         # the handler's discrete_state starts as a copy of the current state
@@ -285,9 +289,6 @@ class FlightSupervisor(LeafSystem):
         trusted = self.trusted(v_hat, float(self._sigma_v.Eval(context)[0]))
         v_r_z = float(discrete_state.get_value(self._outputs[0])[2])
         mode = self._next_mode(x, context.get_time(), v_hat, trusted, v_r_z)
-        tracker_failsafe = self._tracker_failsafe(mode)
-        if mode == FlightMode.LANDING and not trusted:
-            tracker_failsafe = FAILSAFE_LEVEL
         v_r, psi_dot_r = [0.0, 0.0, 0.0], [0.0]
         if mode == FlightMode.FLYING:
             v_r, psi_dot_r = self._v_cmd.Eval(context), self._psi_dot_cmd.Eval(context)
@@ -304,5 +305,5 @@ class FlightSupervisor(LeafSystem):
         pan_gate = flying * (min(1.0, x[_IN_MODE] / ramp) if ramp else 1.0)
         for index, value in zip(self._outputs, (v_r, psi_dot_r, 1.0 if armed else 0.0, float(mode),
                                                 flying, pan_gate, _OPERATOR_FAILSAFE.get(mode, 0.0),
-                                                tracker_failsafe)):
+                                                self._tracker_failsafe(mode, trusted))):
             discrete_state.get_mutable_value(index)[:] = value

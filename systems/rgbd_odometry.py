@@ -58,7 +58,7 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 from systems.camera_velocity import (v_C_from_v_Q, v_Ck_from_camera_poses, v_H_from_camera_poses,
                                      v_H_from_v_Q, v_Q_from_v_C)
 from systems.dense_odometry import DenseOdometryParams, estimate_motion_prepared, prepare_frame
-from systems.frames import so3_exp, v_Q_from_v_H
+from systems.frames import rotate_z, so3_exp, v_Q_from_v_H
 from systems.one_euro_filter import OneEuroParams, one_euro_rotation, one_euro_vector
 from systems.shared_value import SharedValue
 
@@ -310,12 +310,8 @@ class RgbdOdometry(LeafSystem):
         last frame's ``last`` and this frame's ``integral`` (module docstring)."""
         if last is None:
             return estimate[_V].copy()
-        c, s = np.cos(integral[0] - last[0]), np.sin(integral[0] - last[0])
-        v = estimate[_V]
-        turned = np.array([c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2]])
-        d = integral[1:4] - last[1:4]
-        c, s = np.cos(integral[0]), np.sin(integral[0])
-        return turned + np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]]) - dt * estimate[_BIAS]
+        turned = rotate_z(estimate[_V], last[0] - integral[0])
+        return turned + rotate_z(integral[1:4] - last[1:4], -integral[0]) - dt * estimate[_BIAS]
 
     def _consistent(self, v_H: np.ndarray, v_imu: np.ndarray, since: float) -> bool:
         """The recovery gate: v_H within the chi-square bound of the IMU-propagated v_imu."""

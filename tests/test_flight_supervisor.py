@@ -132,7 +132,7 @@ def test_touchdown_not_declared_before_one_second_in_landing():
     """Estimate already at rest when LANDING starts: a step counts as stopped once more
     than 1 s has passed in LANDING (time in mode (j-1) dt > 1 s -> step j = 335), and
     touch-down needs 0.5 s = ceil(0.5 / 0.003) = 167 stopped steps: LANDED at step 501."""
-    rig = flying_rig(failsafe_touchdown_margin_s=100.0)  # the detector alone
+    rig = flying_rig(touchdown_margin_s=100.0)  # the detector alone
     rig.step_until(FlightMode.LANDING, 0.0)
     for j in range(1, 501):
         mode, v_r, _, enable = rig.step(0.0)
@@ -146,7 +146,7 @@ def test_touchdown_not_declared_before_one_second_in_landing():
 def test_touchdown_needs_touchdown_time_of_continuous_rest():
     """Descending at 0.3 m/s for 2 s, then |v_hat_z| = 0.04 < 0.05 m/s: LANDED after
     167 quiet steps; one sample at 0.06 m/s restarts the count. LANDED is final."""
-    rig = flying_rig(failsafe_touchdown_margin_s=100.0)  # the detector alone
+    rig = flying_rig(touchdown_margin_s=100.0)  # the detector alone
     rig.step_until(FlightMode.LANDING, 0.0)
     for _ in range(667):
         assert rig.step(0.3)[0] == FlightMode.LANDING
@@ -164,7 +164,7 @@ def test_nan_estimate_during_landing_is_not_a_touchdown():
     """A lost estimate is no evidence of rest: 2 s of NaN while descending must neither
     declare touch-down (which would disarm in the air) nor stall the later detection; the
     landing goes on, level while the estimate is untrusted."""
-    rig = flying_rig(failsafe_touchdown_margin_s=100.0)  # the detector alone
+    rig = flying_rig(touchdown_margin_s=100.0)  # the detector alone
     rig.step_until(FlightMode.LANDING, 0.0)
     for _ in range(400):
         rig.step(0.3)
@@ -198,7 +198,7 @@ def test_no_landing_without_landing_time():
     ("resume_after_s", -1.0),
     ("hold_timeout_s", math.inf),
     ("failsafe_landing_speed_mps", 0.0),
-    ("failsafe_touchdown_margin_s", -1.0),
+    ("touchdown_margin_s", -1.0),
 ])
 def test_invalid_params_raise_naming_the_field(field, value):
     with pytest.raises(ValueError, match=field):

@@ -8,7 +8,7 @@ import numpy as np
 
 from systems.flight_supervisor import AIRBORNE_MODES, FlightMode
 from systems.proximity_monitor import D_FLOOR, D_OBSTACLE, FLOOR_CONTACTS, OBSTACLE_CONTACTS
-from uavdiagram.signals import Signal
+from uavdiagram.signals import Signal, in_modes
 
 
 def _rmse(error: np.ndarray) -> float:
@@ -37,16 +37,11 @@ def flying_mask(signals: dict[str, Signal], t: np.ndarray, settle_s: float = 1.0
 AT_HEIGHT_MODES = (FlightMode.FLYING, FlightMode.HOLD)
 
 
-def in_modes(signals: dict[str, Signal], t: np.ndarray, modes) -> np.ndarray:
-    """Whether the supervisor's mode at each time ``t`` is one of ``modes``."""
-    return np.isin(signals["mode"].at(t)[:, 0], [float(m) for m in modes])
-
-
 def true_distance(signals: dict[str, Signal]) -> np.ndarray:
     """Ground-truth distance from O_Q to the surroundings at the proximity samples (paper
     Fig. 8): obstacles, walls and ceiling, and the floor once flying (evaluation only)."""
     prox = signals["proximity"]
-    airborne = in_modes(signals, prox.t, AT_HEIGHT_MODES)
+    airborne = in_modes(signals["mode"], prox.t, AT_HEIGHT_MODES)
     d_true = prox.data[:, D_OBSTACLE].copy()
     d_true[airborne] = np.minimum(d_true[airborne], prox.data[airborne, D_FLOOR])
     return d_true
@@ -156,7 +151,7 @@ def _failsafe_metrics(signals: dict[str, Signal], config, t: np.ndarray) -> dict
     mode = signals["mode"].at(t)[:, 0]
     metrics = {"failsafe_holds": _episodes(mode == FlightMode.HOLD),
                "failsafe_landings": _episodes(mode == FlightMode.FAILSAFE_LANDING)}
-    airborne = in_modes(signals, t, AIRBORNE_MODES)
+    airborne = in_modes(signals["mode"], t, AIRBORNE_MODES)
     if not airborne.any():
         return metrics
     v_true = signals["true_v_H"].at(t)
@@ -164,7 +159,7 @@ def _failsafe_metrics(signals: dict[str, Signal], config, t: np.ndarray) -> dict
     error = np.where(np.isfinite(error), error, np.inf)
     limit = config.supervisor.max_velocity_sigma_mps
     sigma = signals["velocity_sigma"].at(t)[:, 0]
-    untrusted = in_modes(signals, t, (FlightMode.HOLD, FlightMode.FAILSAFE_LANDING))
+    untrusted = in_modes(signals["mode"], t, (FlightMode.HOLD, FlightMode.FAILSAFE_LANDING))
     if limit is not None:
         untrusted |= ~(sigma <= limit)
     untrusted &= airborne
@@ -177,7 +172,7 @@ def _failsafe_metrics(signals: dict[str, Signal], config, t: np.ndarray) -> dict
         max_velocity_error_mps=float(np.max(error[airborne])),
         max_velocity_error_outside_faults_mps=float(np.max(error[outside])) if outside.any()
         else float("nan"))
-    at_height = in_modes(signals, t, AT_HEIGHT_MODES)
+    at_height = in_modes(signals["mode"], t, AT_HEIGHT_MODES)
     if at_height.any():
         dt = np.diff(t, prepend=t[0])
         # every commanded climb or descent once airborne, the failsafe landing's included
@@ -206,7 +201,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
     rotor = signals["rotor_command"].data
 
     prox = signals["proximity"]
-    airborne = in_modes(signals, prox.t, AT_HEIGHT_MODES)
+    airborne = in_modes(signals["mode"], prox.t, AT_HEIGHT_MODES)
     obstacle_contact = prox.data[:, OBSTACLE_CONTACTS] > 0
     floor_contact_in_flight = (prox.data[:, FLOOR_CONTACTS] > 0) & airborne
     d_true = true_distance(signals)

@@ -36,7 +36,7 @@ from systems.frames import R_WB_from_quaternion, R_WH, X_BC, psi_from_quaternion
 from systems.obstacle_map import unpack_particles
 from uavdiagram.config import CameraSettings
 from uavdiagram.live_map import LIVE_MAP_PATH, PARTICLE_AGE_CLASSES, particle_age_class
-from uavdiagram.signals import Signal
+from uavdiagram.signals import Signal, in_modes
 from uavdiagram.vehicle import Vehicle
 
 #: prefix of MeshcatVisualizer's paths (MeshcatVisualizerParams.prefix default)
@@ -201,7 +201,7 @@ def add_failsafe_beacon(meshcat: Meshcat, animation: MeshcatAnimation, times: np
     hold) is one of the failsafe modes."""
     meshcat.SetObject(BEACON_PATH, Sphere(BEACON_RADIUS_M), BEACON_RGBA)
     meshcat.SetProperty(BEACON_PATH, "visible", False)  # the static scene, before playback
-    failsafe = np.isin(np.rint(mode.at(times)[:, 0]), [float(m) for m in _FAILSAFE_MODES])
+    failsafe = in_modes(mode, times, _FAILSAFE_MODES)
     for k, (p, shown) in enumerate(zip(positions, failsafe)):
         animation.SetTransform(k, BEACON_PATH, RigidTransform(p + [0.0, 0.0, BEACON_HEIGHT_M]))
         animation.SetProperty(k, BEACON_PATH, "visible", bool(shown))

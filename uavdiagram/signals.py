@@ -23,6 +23,12 @@ class Signal:
         return self.data[i]
 
 
+def in_modes(mode: Signal, t: np.ndarray, modes) -> np.ndarray:
+    """Whether the logged supervisor ``mode`` (a FlightMode number) at each time ``t``
+    is one of ``modes``."""
+    return np.isin(np.rint(mode.at(t)[:, 0]), [float(m) for m in modes])
+
+
 def from_logs(logs: dict, context) -> dict[str, Signal]:
     """The ``LoggedSignal``s of a diagram (``Wiring.logs``) as Signals, read from ``context``."""
     signals = {}
