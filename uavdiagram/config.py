@@ -213,6 +213,10 @@ class ScenarioConfig:
     """Simulated time [s]."""
     seed: int = 0
     """Master seed of every random source (IMU noise, velocity noise)."""
+    library_threads: Optional[int] = 1
+    """Threads of the renderer (Mesa llvmpipe), OpenCV and BLAS during a run (null:
+    each library's default, one per core). One is faster on 2 cores and renders the
+    same images (uavdiagram/library_threads.py)."""
     simulator: SimulatorConfig = field(default_factory=_default_simulator)
     plant: MultibodyPlantConfig = field(default_factory=_default_plant)
     world: WorldConfig = field(default_factory=WorldConfig)
@@ -236,6 +240,8 @@ class ScenarioConfig:
         _validate_nested(self)
         if self.duration_s <= 0:
             raise ValueError("duration_s must be positive")
+        if self.library_threads is not None and self.library_threads < 1:
+            raise ValueError(f"library_threads must be >= 1 or null, got {self.library_threads}")
         if self.velocity_source.kind not in ("ideal", "odometry"):
             raise ValueError(f"velocity_source.kind: unknown kind {self.velocity_source.kind!r}")
         if self.velocity_source.kind == "odometry" and not self.camera.enabled:

@@ -14,6 +14,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 
 from uavdiagram.config import ScenarioConfig
 from uavdiagram.diagram import SimulationDiagram, build_simulation_diagram
+from uavdiagram.library_threads import library_threads, limit_renderer_threads
 from uavdiagram.metrics import compute_metrics
 from uavdiagram.recording import write_recording
 from uavdiagram.signals import Signal, collect
@@ -37,31 +38,39 @@ def _progress(t: float, duration: float, wall: float) -> None:
 def simulate(config: ScenarioConfig, record: bool = False, progress: bool = False,
              video_dir: Path | None = None) -> RunResult:
     """Builds and simulates ``config``; optionally records Meshcat, writes the operator
-    view's video into ``video_dir`` and reports progress."""
-    meshcat = Meshcat() if record else None
-    sim_diagram = build_simulation_diagram(config, meshcat, video_dir)
-    context = sim_diagram.create_context()
-    simulator = Simulator(sim_diagram.diagram, context)
-    ApplySimulatorConfig(config.simulator, simulator)
-    if meshcat is not None:
-        meshcat.StartRecording(frames_per_second=config.output.recording_fps,
-                               set_visualizations_while_recording=False)
+    view's video into ``video_dir`` and reports progress. The libraries' thread pools
+    are limited to ``config.library_threads`` for the run."""
+    limit_renderer_threads(config.library_threads)
+    with library_threads(config.library_threads):
+        meshcat = Meshcat() if record else None
+        sim_diagram = build_simulation_diagram(config, meshcat, video_dir)
+        context = sim_diagram.create_context()
+        simulator = Simulator(sim_diagram.diagram, context)
+        ApplySimulatorConfig(config.simulator, simulator)
+        if meshcat is not None:
+            meshcat.StartRecording(frames_per_second=config.output.recording_fps,
+                                   set_visualizations_while_recording=False)
+        wall = _advance(simulator, config.duration_s, progress)
+        if "operator_video" in sim_diagram.systems:
+            sim_diagram.systems["operator_video"].close()
+    signals = collect(sim_diagram, context)
+    return RunResult(config, signals, compute_metrics(signals, wall, config), sim_diagram)
+
+
+def _advance(simulator: Simulator, duration: float, progress: bool) -> float:
+    """Initialises and advances ``simulator`` to ``duration`` in 1 s chunks (reporting
+    progress after each); returns the wall time of the loop [s] (build excluded)."""
     simulator.Initialize()
-    duration, chunk = config.duration_s, 1.0
     start = time.perf_counter()
     t = 0.0
     while t < duration:
-        t = min(duration, t + chunk)
+        t = min(duration, t + 1.0)
         simulator.AdvanceTo(t)
         if progress:
             _progress(t, duration, time.perf_counter() - start)
-    wall = time.perf_counter() - start
     if progress:
         print(file=sys.stderr)
-    if "operator_video" in sim_diagram.systems:
-        sim_diagram.systems["operator_video"].close()
-    signals = collect(sim_diagram, context)
-    return RunResult(config, signals, compute_metrics(signals, wall, config), sim_diagram)
+    return time.perf_counter() - start
 
 
 def save_log(signals: dict[str, Signal], path: Path) -> None:
