@@ -1,7 +1,8 @@
 """Benchmark: how fast the closed loop of a scenario simulates, stage by stage.
 
     python -m analysis.bench_sim --json [--duration 20] [--scenario scenarios/arena.yaml]
-    python -m analysis.bench_sim --profile [--duration 12] [--top 30]
+                                 [--set KEY=VALUE ...]
+    python -m analysis.bench_sim --profile [--duration 12] [--top 30] [--set KEY=VALUE ...]
 
 ``--json`` flies the first ``--duration`` seconds of the scenario (no landing) once per
 stage, each stage enabling one more part of the loop on top of the previous one:
@@ -20,6 +21,9 @@ added to the previous one, and the keys of the earlier versions of this benchmar
 ``no_camera`` (stage 1), ``rgbd`` (stage 4: camera, obstacles and visual feedback on
 the ideal velocity source), ``full_loop`` (stage 5) and ``full_loop_rtf``. Build time
 is excluded: the wall time is that of the simulation loop, as in ``metrics.json``.
+
+``--set`` applies config overrides to every stage (as ``uavdiagram run --set``), e.g.
+``library_threads=null`` for the libraries' own thread pools.
 
 ``--profile`` runs the full loop under cProfile and prints the functions with the most
 own time and the most cumulative time, so that one sees where the time goes.
@@ -58,15 +62,16 @@ STAGES = (
 )
 
 
-def stage_config(scenario: str, duration: float, overrides: tuple):
-    """The scenario flown for ``duration`` s without landing or recording, with ``overrides``."""
+def stage_config(scenario: str, duration: float, overrides: tuple, extra: tuple = ()):
+    """The scenario flown for ``duration`` s without landing or recording, with the
+    stage's ``overrides`` and the user's ``extra`` ones."""
     return load_scenario(scenario, (f"duration_s={duration}", "output.recording=false",
-                                    "supervisor.landing_time_s=null", *overrides))
+                                    "supervisor.landing_time_s=null", *overrides, *extra))
 
 
-def run_stage(scenario: str, duration: float, overrides: tuple) -> dict:
+def run_stage(scenario: str, duration: float, overrides: tuple, extra: tuple = ()) -> dict:
     """Simulates one stage (with the operator video written to a scratch folder)."""
-    config = stage_config(scenario, duration, overrides)
+    config = stage_config(scenario, duration, overrides, extra)
     with tempfile.TemporaryDirectory() as video_dir:
         metrics = simulate(config, video_dir=Path(video_dir)).metrics
     result = {"sim_s": metrics["sim_time_s"], "wall_s": round(metrics["wall_time_s"], 3),
@@ -78,11 +83,11 @@ def run_stage(scenario: str, duration: float, overrides: tuple) -> dict:
     return result
 
 
-def bench(scenario: str, duration: float) -> dict:
+def bench(scenario: str, duration: float, extra: tuple = ()) -> dict:
     """Every stage in turn, with the added cost of each."""
     stages, previous = [], 0.0
     for name, adds, overrides in STAGES:
-        result = run_stage(scenario, duration, overrides)
+        result = run_stage(scenario, duration, overrides, extra)
         result.update(stage=name, adds=adds,
                       added_wall_per_sim_s=round(result["wall_per_sim_s"] - previous, 3))
         previous = result["wall_per_sim_s"]
@@ -93,9 +98,9 @@ def bench(scenario: str, duration: float) -> dict:
             "full_loop_rtf": by_name["odometry"]["realtime_factor"]}
 
 
-def profile(scenario: str, duration: float, top: int) -> str:
+def profile(scenario: str, duration: float, top: int, extra: tuple = ()) -> str:
     """cProfile of the full loop: the ``top`` functions by own and by cumulative time."""
-    config = stage_config(scenario, duration, STAGES[-1][2])
+    config = stage_config(scenario, duration, STAGES[-1][2], extra)
     profiler = cProfile.Profile()
     with tempfile.TemporaryDirectory() as video_dir:
         profiler.enable()
@@ -121,14 +126,18 @@ def main(argv=None) -> int:
                         help="simulated flight [s] (default 20, 12 with --profile)")
     parser.add_argument("--scenario", default=str(SCENARIOS_DIR / "arena.yaml"))
     parser.add_argument("--top", type=int, default=30, help="functions listed by --profile")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="config override for every stage (repeatable)")
     args = parser.parse_args(argv)
+    extra = tuple(args.set)
     if args.profile:
-        print(profile(args.scenario, args.duration or 12.0, args.top))
+        print(profile(args.scenario, args.duration or 12.0, args.top, extra))
         return 0
     report = {"benchmark": "bench_sim", "scenario": os.path.basename(args.scenario),
               "duration_s": args.duration or 20.0,
-              "machine": {"cpus": os.cpu_count(), "python": platform.python_version()}}
-    report.update(bench(args.scenario, args.duration or 20.0))
+              "machine": {"cpus": os.cpu_count(), "python": platform.python_version()},
+              "overrides": list(extra)}
+    report.update(bench(args.scenario, args.duration or 20.0, extra))
     print(json.dumps(report, indent=2))
     return 0
 

@@ -12,6 +12,14 @@ with v_0 = z_W (the specific force at rest points up) and R_hat = R_Q^W. Only th
 components perpendicular to gravity are observable, and yaw just integrates the gyro.
 The gyro is also low-passed (first order) after bias removal to give ^Q omega_hat_Q.
 
+The bias about the vertical is what the accelerometer cannot see: a gyro offset there
+turns the yaw rate psi_dot_hat (and with it the obstacle map's eq. 14) for good. The
+optional ``psi_dot_bias`` input carries that component measured by vision (the RGB-D
+odometry compares the camera's yaw with the integrated gyro): a yaw-rate bias b_psi
+[rad/s] is the body rate b_psi u, u = (-sin theta, sin phi cos theta, cos phi cos theta)
+= -v_hat (the rate that changes psi alone, ZYX kinematics), so the filter uses
+omega_m - b_hat + b_psi v_hat, with v_hat the current estimate.
+
 In flight a quadrotor's accelerometer sees thrust plus rotor drag, not gravity
 (Martin & Salauen, ref. [18]): while the vehicle accelerates horizontally at a, the
 measured direction misses the true tilt by about a/g. k_P therefore trades how much of
@@ -105,7 +113,9 @@ class AttitudeFilter(LeafSystem):
     correction; updates with a non-finite input are counted in ``nan_events``. Outputs
     come from state only (no direct feedthrough).
 
-    Ports: ``a_m`` (3, m/s^2, specific force in Q), ``omega_m`` (3, rad/s, in Q);
+    Ports: ``a_m`` (3, m/s^2, specific force in Q), ``omega_m`` (3, rad/s, in Q),
+    ``psi_dot_bias`` (1, rad/s, optional: the yaw-rate bias measured by vision, removed
+    along the vertical, module docstring; unconnected means 0);
     ``phi_theta`` (2, rad: phi_hat, theta_hat of R_Q^W = R_x(pi) R_z(psi) R_y(theta)
     R_x(phi)), ``omega_hat`` (3, rad/s, ^Q omega_hat_Q), ``quaternion`` (4, w x y z of
     R_hat = R_Q^W, w >= 0, yaw drifting), ``nan_events`` (1, count), ``psi_dot_hat`` (1,
@@ -117,6 +127,7 @@ class AttitudeFilter(LeafSystem):
         input_ports:
         - a_m
         - omega_m
+        - psi_dot_bias
         output_ports:
         - phi_theta
         - omega_hat
@@ -132,6 +143,7 @@ class AttitudeFilter(LeafSystem):
         self._params = params
         self._a_m = self.DeclareVectorInputPort("a_m", 3)
         self._omega_m = self.DeclareVectorInputPort("omega_m", 3)
+        self._psi_dot_bias = self.DeclareVectorInputPort("psi_dot_bias", 1)
         phi_theta = self.DeclareDiscreteState(2)
         omega_hat = self.DeclareDiscreteState(3)
         initial = [0.0] * _N_INTERNAL
@@ -178,6 +190,13 @@ class AttitudeFilter(LeafSystem):
     def _calc_nan_events(self, context, output: BasicVector):
         output.SetAtIndex(0, context.get_discrete_state(self._internal).GetAtIndex(_NAN))
 
+    def _vision_yaw_rate_bias(self, context) -> float:
+        """b_psi of the ``psi_dot_bias`` input; 0 when unconnected or not finite."""
+        if not self._psi_dot_bias.HasValue(context):
+            return 0.0
+        b_psi = float(self._psi_dot_bias.Eval(context)[0])
+        return b_psi if math.isfinite(b_psi) else 0.0
+
     def _update(self, context, discrete_state):
         limit, half_dt, alpha, gravity, gate = self._constants
         aligning = context.get_time() < self._params.alignment_time_s
@@ -203,14 +222,18 @@ class AttitudeFilter(LeafSystem):
 
         omega_hat = discrete_state.get_mutable_value(self._omega_hat)
         if aligned:
+            # v_hat = R_hat^T z_W = third row of R_hat
+            vx = 2.0 * (qx * qz - qw * qy)
+            vy = 2.0 * (qy * qz + qw * qx)
+            vz = 1.0 - 2.0 * (qx * qx + qy * qy)
+            # the vision's yaw-rate bias, removed about the vertical: + b_psi v_hat
+            b_psi = self._vision_yaw_rate_bias(context)
+            wx, wy, wz = wx + b_psi * vx, wy + b_psi * vy, wz + b_psi * vz
             ox, oy, oz = wx - bx, wy - by, wz - bz
             if gravity_ok:
-                # omega_mes = v x v_hat, v_hat = R_hat^T z_W = third row of R_hat.
+                # omega_mes = v x v_hat
                 inv_norm = 1.0 / norm_a
                 ux, uy, uz = ax * inv_norm, ay * inv_norm, az * inv_norm
-                vx = 2.0 * (qx * qz - qw * qy)
-                vy = 2.0 * (qy * qz + qw * qx)
-                vz = 1.0 - 2.0 * (qx * qx + qy * qy)
                 ex, ey, ez = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
                 bx -= kI_dt * ex
                 by -= kI_dt * ey

@@ -89,3 +89,16 @@ def v_H_from_camera_poses(R_C0Ck, p_C0Ck, p_C0Ckm1, delta_T, omega_Q, phi, theta
     v_Ck = v_Ck_from_camera_poses(R_C0Ck, p_C0Ck, p_C0Ckm1, delta_T)
     v_Q = v_Q_from_v_C(v_Ck, omega_Q, R_QC, p_QC)
     return v_H_from_v_Q(v_Q, phi, theta)
+
+
+def yaw_change_from_camera_poses(R_C0Ckm1, R_C0Ck, R_QC, tilt_km1, tilt_k):
+    """psi_k - psi_{k-1}: the yaw of H between two camera poses in C_0 [rad], given the
+    attitude estimates ``tilt_km1`` = (phi, theta) at k-1 and ``tilt_k`` at k.
+
+    With R_Q^W = R_x(pi) R_z(psi) R_HQ(phi, theta) (Sec. II), the body's rotation between
+    the frames, R_{Q_k}^{Q_{k-1}} = R_C^Q R_{C_k}^{C_{k-1}} R_C^Q^T, equals
+    R_HQ_{k-1}^T R_z(psi_k - psi_{k-1}) R_HQ_k: the yaw change is read from
+    R_HQ_{k-1} R_{Q_k}^{Q_{k-1}} R_HQ_k^T."""
+    R_Q = R_QC @ (np.asarray(R_C0Ckm1).T @ R_C0Ck) @ R_QC.T
+    M = frames.R_HQ(*tilt_km1) @ R_Q @ frames.R_HQ(*tilt_k).T
+    return math.atan2(M[1, 0], M[0, 0])

@@ -366,6 +366,7 @@ class FrameLevel:
     stencil_depth: np.ndarray | None = None  # (2, h, w) stencil_depth_range(depth), occlusion test
     gradient: Gradient | None = None  # central_gradient(intensity), on first use
     reference: ReferenceLevel | None = None  # on first use as reference
+    depth_reference: object = None  # systems.depth_alignment's reference data, on first use
 
     def image_gradient(self) -> Gradient:
         """The intensity gradient, computed on first use."""
@@ -649,22 +650,23 @@ def _normal_equations(jacobian: np.ndarray, ev: _Evaluation, nu: float) -> tuple
     return (Jw @ jacobian.T).astype(np.float64), (Jw @ ev.r).astype(np.float64)
 
 
-def _gauss_newton(ref: ReferenceLevel, cur: FrameLevel, ev: _Evaluation, min_count: int,
-                  params: DenseOdometryParams, occlusion: bool):
-    """Gauss-Newton iterations of one level from ``ev`` (see the module docstring).
+def _gauss_newton(jacobian: np.ndarray, evaluate, ev: _Evaluation, params: DenseOdometryParams):
+    """Gauss-Newton iterations of one level from ``ev`` (see the module docstring), for
+    any residual of the inverse-compositional form: ``jacobian`` (6, N) of the
+    reference side, ``evaluate(T, sigma0) -> _Evaluation`` the residuals at T.
 
     Returns (the last accepted evaluation, iterations, the last J^T W J, failure reason
     or '')."""
     H = None
     for iteration in range(1, params.max_iterations + 1):
-        H, g = _normal_equations(ref.jacobian, ev, params.nu)
+        H, g = _normal_equations(jacobian, ev, params.nu)
         solved, delta = cv2.solve(H, g[:, None], flags=cv2.DECOMP_LU)
         if not solved:  # singular: no gradient constrains the motion
             return ev, iteration, H, "no texture"
         delta = delta.ravel()
         if not np.isfinite(delta).all():
             return ev, iteration, H, "numerical failure"
-        new = _evaluate(ref, cur, ev.T @ se3_exp(-delta), ev.sigma, min_count, params, occlusion)  # T exp(d)^-1
+        new = evaluate(ev.T @ se3_exp(-delta), ev.sigma)  # T exp(d)^-1
         if new.error > ev.error:
             return ev, iteration, H, ""  # undo (also when too few residuals are left)
         improvement = (ev.error - new.error) / ev.error
@@ -718,14 +720,32 @@ def estimate_motion_prepared(reference: PreparedFrame, current: PreparedFrame,
     if current.textured_fraction(finest) < params.min_textured_fraction:
         return _invalid(T0, "no texture", 0)  # a blank current view matches nothing
 
-    T, sigma = T0, params.initial_scale
-    total_iterations, per_level = 0, []
-    H = ev = None
-    for level in params.levels:
+    def level_problem(level: int):
         ref = reference.reference_level(level)
         cur = current.levels[level]
         level_min = max(6, int(min_pixels * ref.size / max(fine_ref.size, 1)))
-        ev = _evaluate(ref, cur, T, sigma, level_min, params, occlusion)
+        return ref.jacobian, lambda T, s: _evaluate(ref, cur, T, s, level_min, params, occlusion), level_min
+
+    return coarse_to_fine(level_problem, T0, params.initial_scale, min_pixels, params, "no texture")
+
+
+def coarse_to_fine(level_problem, T0: np.ndarray, sigma0: float, min_pixels: int,
+                   params: DenseOdometryParams, singular_reason: str, extra_check=None) -> OdometryResult:
+    """Gauss-Newton over ``params.levels``, coarsest first, from ``T0`` (module
+    docstring), for any inverse-compositional residual: ``level_problem(level)`` gives
+    (jacobian (6, N), evaluate(T, sigma0) -> _Evaluation, fewest valid residuals). The
+    finest level starts from T0 when that is the better start. The result is checked
+    for enough residuals (``min_pixels``), a finite covariance sigma^2 (J^T W J)^-1
+    (``singular_reason`` when J^T W J is singular), ``extra_check(final evaluation)`` (a
+    failure reason or ''), an error not above the one at T0, and a plausible motion."""
+    finest = params.finest_level
+    T, sigma = T0, sigma0
+    total_iterations, per_level = 0, []
+    H = ev = None
+    initial_error = np.inf
+    for level in params.levels:
+        jacobian, evaluate, level_min = level_problem(level)
+        ev = evaluate(T, sigma)
         if ev.count < level_min:
             if level == finest:
                 return _invalid(T, "too few valid pixels", ev.count, total_iterations, per_level=per_level)
@@ -734,13 +754,13 @@ def estimate_motion_prepared(reference: PreparedFrame, current: PreparedFrame,
         if level == finest:
             # error at the initial guess: when the coarse levels led astray from a better
             # guess (e.g. an accurate prediction), the finest level starts from the guess
-            at_guess = ev if len(params.levels) == 1 else _evaluate(ref, cur, T0, ev.sigma, min_pixels, params,
-                                                                    occlusion)
+            at_guess = ev if len(params.levels) == 1 else evaluate(T0, ev.sigma)
             initial_error = at_guess.error
             ev = at_guess if at_guess.error < ev.error else ev
-        ev, iterations, H, reason = _gauss_newton(ref, cur, ev, level_min, params, occlusion)
+        ev, iterations, H, reason = _gauss_newton(jacobian, evaluate, ev, params)
         total_iterations += iterations
         if reason:
+            reason = singular_reason if reason == "no texture" else reason
             return _invalid(ev.T, reason, ev.count, total_iterations, ev.error, per_level)
         per_level.append(iterations)
         T, sigma = ev.T, ev.sigma
@@ -751,13 +771,16 @@ def estimate_motion_prepared(reference: PreparedFrame, current: PreparedFrame,
     try:
         covariance = sigma * sigma * np.linalg.inv(H)
     except np.linalg.LinAlgError:
-        return _invalid(T, "no texture", num_pixels, total_iterations, error, per_level)
+        return _invalid(T, singular_reason, num_pixels, total_iterations, error, per_level)
     result = OdometryResult(T_cur_ref=T, covariance=covariance, valid=True, reason="", num_pixels=int(num_pixels),
                             iterations=total_iterations, final_error=float(error), iterations_per_level=per_level)
+    extra = extra_check(ev) if extra_check is not None else ""
     if num_pixels < min_pixels:
         result.valid, result.reason = False, "too few valid pixels"
     elif not np.all(np.isfinite(covariance)):
         result.valid, result.reason = False, "numerical failure"
+    elif extra:
+        result.valid, result.reason = False, extra
     elif error > initial_error * (1.0 + 1e-6):
         result.valid, result.reason = False, "error increased"
     elif (np.linalg.norm(T[:3, 3]) > params.max_translation_m

@@ -13,6 +13,12 @@ At every camera frame k:
    lever arm omega_hat x ^Q p_C and rotates into Q, eq. 13 rotates into H with
    phi_hat, theta_hat.
 
+Where the colour image has no texture (the photometric alignment fails with 'no
+texture'), the frames are aligned by their depths (``systems/depth_alignment.py``,
+point-to-plane, ``depth_fallback``); such a frame must also pass the recovery gate
+below against the IMU-propagated velocity, and a frame is a reference when its texture
+or its depth structure can align the next one.
+
 IMU propagation (between accepted frames), from the 500 Hz preintegration
 (``systems/imu_preintegration.py``: the yaw psi of H and the summed acceleration V in a
 frame that does not turn). H yaws with the vehicle, so the velocity in H turns by the
@@ -26,6 +32,18 @@ estimate's error times g), learnt while frames are accepted: the innovation
 e = v_odometry - v_predicted of consecutive accepted frames is -dT (b - b_hat), and
 b_hat <- b_hat - e / tau_b (``bias_time_constant_s``), from innovations that pass the
 recovery gate only (a jump of the odometry is no bias).
+
+Yaw-rate bias (what the accelerometer cannot correct in the attitude filter): between
+consecutive accepted frames the camera's rotation gives the yaw change of H,
+Delta psi_vision (``camera_velocity.yaw_change_from_camera_poses``), and the
+preintegration the gyro's, Delta psi_imu, integrated from omega_hat after the bias
+already removed. Their difference is the residual bias over the interval:
+
+    b_psi <- b_psi + (Delta psi_imu - Delta psi_vision) / tau_psi      (bounded, gated)
+
+output as ``psi_dot_bias_hat`` for the attitude filter's ``psi_dot_bias`` input, so the
+yaw rate the map's eq. 14, the feedback and the tracker use is corrected where the
+gyro alone drifts.
 
 Health. The outputs say how good v_hat is: ``valid`` (this frame was tracked and
 accepted), ``time_since_frame`` (since the last trusted frame) and ``sigma_v``, the 1-sigma
@@ -56,8 +74,9 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from systems.camera_velocity import (v_C_from_v_Q, v_Ck_from_camera_poses, v_H_from_camera_poses,
-                                     v_H_from_v_Q, v_Q_from_v_C)
+                                     v_H_from_v_Q, v_Q_from_v_C, yaw_change_from_camera_poses)
 from systems.dense_odometry import DenseOdometryParams, estimate_motion_prepared, prepare_frame
+from systems.depth_alignment import DepthAlignmentParams, depth_usable, estimate_motion_depth
 from systems.frames import rotate_z, so3_exp, v_Q_from_v_H
 from systems.one_euro_filter import OneEuroParams, one_euro_rotation, one_euro_vector
 from systems.shared_value import SharedValue
@@ -69,6 +88,14 @@ class RgbdOdometryParams:
     """Parameters of the odometry velocity estimate (Sec. IV) and of its health."""
 
     dense: DenseOdometryParams = field(default_factory=DenseOdometryParams)
+    depth_fallback: bool = True
+    """Where the colour image has no texture (the photometric alignment fails with 'no
+    texture'), align the frames by their depths instead (``systems/depth_alignment.py``):
+    the room's shape keeps the estimate while the view is blank. Such a frame must also
+    pass the recovery gate against the IMU-propagated velocity (a depth alignment that
+    slides along a weakly constrained direction is rejected)."""
+    depth: DepthAlignmentParams = field(default_factory=DepthAlignmentParams)
+    """The depth alignment of the fallback."""
     position_filter: OneEuroParams = field(
         default_factory=lambda: OneEuroParams(min_cutoff_hz=4.0, beta=2.0, d_cutoff_hz=4.0))
     """1-euro filter of ^{C_0} p_{C_k} (ref. [20]); a higher cut-off than the 1 Hz default
@@ -93,6 +120,15 @@ class RgbdOdometryParams:
     """tau_b: time constant of the online acceleration-bias estimate [s]."""
     max_bias_mps2: float = 0.5
     """Bound on each component of the bias estimate [m/s^2]."""
+    yaw_rate_bias_time_constant_s: float | None = 2.0
+    """tau_psi: time constant of the vision's yaw-rate bias estimate [s] (module
+    docstring); None: not learnt (the output stays 0)."""
+    max_yaw_rate_bias_radps: float = 0.1
+    """Bound on the yaw-rate bias estimate [rad/s] (the attitude filter's bias_limit)."""
+    yaw_innovation_gate_rad: float = 0.02
+    """A frame pair whose gyro and vision yaw changes differ by more than this [rad]
+    does not teach the bias (a mis-aligned frame, not a bias: 0.02 rad in 33 ms would
+    be a 0.6 rad/s bias)."""
     max_reference_age_s: float = 0.25
     """A frame is not aligned to a reference older than this [s]: it re-initialises the
     reference at the IMU-predicted pose instead."""
@@ -105,6 +141,7 @@ class RgbdOdometryParams:
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
         self.dense.validate()
+        self.depth.validate()
         self.position_filter.validate()
         self.rotation_filter.validate()
         for name in ("sigma_odometry_mps", "accel_noise_std_mps2", "bias_time_constant_s",
@@ -112,7 +149,12 @@ class RgbdOdometryParams:
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"velocity_source.odometry.{name} must be positive, "
                                  f"got {getattr(self, name)!r}")
-        for name in ("accel_bias_uncertainty_mps2", "max_bias_mps2"):
+        tau_psi = self.yaw_rate_bias_time_constant_s
+        if tau_psi is not None and not (np.isfinite(tau_psi) and tau_psi > 0):
+            raise ValueError("velocity_source.odometry.yaw_rate_bias_time_constant_s must be "
+                             f"positive or null, got {tau_psi!r}")
+        for name in ("accel_bias_uncertainty_mps2", "max_bias_mps2", "max_yaw_rate_bias_radps",
+                     "yaw_innovation_gate_rad"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"velocity_source.odometry.{name} must be >= 0, "
                                  f"got {getattr(self, name)!r}")
@@ -154,15 +196,16 @@ class _OdometryMemory:
     recovering: bool = False  # a frame failed since the estimate was last trusted
     v_C: np.ndarray = field(default_factory=lambda: np.zeros(3))  # ^{C_k} v of the last frame
     imu_last: np.ndarray = None  # the preintegration's (psi, V, skipped) at the last frame
+    tilt_last: tuple = (0.0, 0.0)  # (phi_hat, theta_hat) at the last frame [rad]
 
 
 # discrete state layout: ^H v_hat_Q, valid flag, failure count, sigma_v, time since the
-# last trusted frame, acceleration-bias estimate b_hat (H)
-_V, _VALID, _FAILURES, _SIGMA, _SINCE, _BIAS = slice(0, 3), 3, 4, 5, 6, slice(7, 10)
+# last trusted frame, acceleration-bias estimate b_hat (H), yaw-rate bias b_psi
+_V, _VALID, _FAILURES, _SIGMA, _SINCE, _BIAS, _YAW_BIAS = slice(0, 3), 3, 4, 5, 6, slice(7, 10), 10
 _OUTPUTS = (("v_hat", _V), ("valid", slice(_VALID, _VALID + 1)),
             ("odometry_failures", slice(_FAILURES, _FAILURES + 1)),
             ("sigma_v", slice(_SIGMA, _SIGMA + 1)), ("time_since_frame", slice(_SINCE, _SINCE + 1)),
-            ("accel_bias_hat", _BIAS))
+            ("accel_bias_hat", _BIAS), ("psi_dot_bias_hat", slice(_YAW_BIAS, _YAW_BIAS + 1)))
 
 
 class RgbdOdometry(LeafSystem):
@@ -184,6 +227,7 @@ class RgbdOdometry(LeafSystem):
         - sigma_v
         - time_since_frame
         - accel_bias_hat
+        - psi_dot_bias_hat
 
     ``depth_image`` in metres with NaN for invalid pixels (``DepthNoiseModel``);
     ``omega_hat``: ^Q omega_hat_Q [rad/s]; ``phi_theta_hat`` [rad]; ``imu_integral``:
@@ -192,7 +236,8 @@ class RgbdOdometry(LeafSystem):
     held between frames: ``v_hat`` [m/s, H]; ``valid`` (1 when this frame was tracked
     and accepted); ``odometry_failures`` (count; frames that did not arrive — images of
     the wrong size, e.g. empty — count as failed); ``sigma_v`` [m/s] and
-    ``time_since_frame`` [s] (module docstring); ``accel_bias_hat``: b_hat [m/s^2, H].
+    ``time_since_frame`` [s] (module docstring); ``accel_bias_hat``: b_hat [m/s^2, H];
+    ``psi_dot_bias_hat``: b_psi [rad/s] (module docstring).
     """
 
     def __init__(self, params: RgbdOdometryParams, K: np.ndarray, width: int, height: int,
@@ -210,7 +255,7 @@ class RgbdOdometry(LeafSystem):
         self._attitude = self.DeclareVectorInputPort("phi_theta_hat", 2)
         self._imu = self.DeclareVectorInputPort("imu_integral", 5)
         self._memory = self.DeclareAbstractState(AbstractValue.Make(SharedValue(_OdometryMemory())))
-        initial = np.zeros(_BIAS.stop)
+        initial = np.zeros(_YAW_BIAS + 1)
         initial[_SIGMA] = params.sigma_odometry_mps
         self._estimate = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, offset_s, self._on_frame)
@@ -228,7 +273,9 @@ class RgbdOdometry(LeafSystem):
         memory = context.get_abstract_state(int(self._memory)).get_value().value
         estimate = state.get_mutable_discrete_state(int(self._estimate)).get_mutable_value()
         integral = self._imu.Eval(context).copy()
-        next_memory = replace(self._next_memory(context, memory, estimate, integral), imu_last=integral)
+        phi, theta = self._imu_estimates(context)[1:]
+        next_memory = replace(self._next_memory(context, memory, estimate, integral), imu_last=integral,
+                              tilt_last=(phi, theta))
         state.get_mutable_abstract_state(int(self._memory)).set_value(SharedValue(next_memory))
 
     def _next_memory(self, context, memory: _OdometryMemory, estimate: np.ndarray,
@@ -244,14 +291,16 @@ class RgbdOdometry(LeafSystem):
         dt = t - memory.t_last
         v_imu = self._propagated_velocity(estimate, memory.imu_last, integral, dt)
 
-        def consistent(T_C0_prev: np.ndarray, T_C0_Ck: np.ndarray) -> bool:
-            """The recovery gate, on the unfiltered motion of this frame (eq. 9)."""
-            if not memory.recovering:
+        def consistent(T_C0_prev: np.ndarray, T_C0_Ck: np.ndarray, by_depth: bool) -> bool:
+            """The recovery gate, on the unfiltered motion of this frame (eq. 9); a frame
+            aligned by depth alone always passes through it."""
+            if not (memory.recovering or by_depth):
                 return True
             v_raw = v_H_from_camera_poses(T_C0_Ck[:3, :3], T_C0_Ck[:3, 3], T_C0_prev[:3, 3], dt,
                                           omega, phi, theta, self._R_QC, self._p_QC)
             return self._consistent(v_raw, v_imu, t - memory.t_trusted)
 
+        T_C0_prev = memory.T_C0_Ck
         memory, tracked = self._track(memory, frame, omega, dt, t, consistent)
         p_prev = memory.p_hat
         memory = replace(self._filter_pose(memory, dt), t_last=t)
@@ -270,6 +319,9 @@ class RgbdOdometry(LeafSystem):
         if accepted:
             if memory.accepted_in_a_row > 0 and self._consistent(v_H, v_imu, 0.0):
                 self._learn_bias(estimate, v_H - v_imu)
+                d_psi_vision = yaw_change_from_camera_poses(
+                    T_C0_prev[:3, :3], memory.T_C0_Ck[:3, :3], self._R_QC, memory.tilt_last, (phi, theta))
+                self._learn_yaw_rate_bias(estimate, integral[0] - memory.imu_last[0] - d_psi_vision)
             in_a_row = memory.accepted_in_a_row + 1
             memory = replace(memory, accepted_in_a_row=in_a_row, v_C=v_C)
             if in_a_row >= self.params.recovery_frames:
@@ -325,11 +377,20 @@ class RgbdOdometry(LeafSystem):
         estimate[_BIAS] = np.clip(estimate[_BIAS] - innovation / p.bias_time_constant_s,
                                   -p.max_bias_mps2, p.max_bias_mps2)
 
+    def _learn_yaw_rate_bias(self, estimate: np.ndarray, d_psi_error: float) -> None:
+        """b_psi <- b_psi + (Delta psi_imu - Delta psi_vision) / tau_psi, bounded; a pair
+        beyond the innovation gate teaches nothing (module docstring)."""
+        p = self.params
+        if p.yaw_rate_bias_time_constant_s is None or abs(d_psi_error) > p.yaw_innovation_gate_rad:
+            return
+        b_psi = estimate[_YAW_BIAS] + d_psi_error / p.yaw_rate_bias_time_constant_s
+        estimate[_YAW_BIAS] = min(max(b_psi, -p.max_yaw_rate_bias_radps), p.max_yaw_rate_bias_radps)
+
     def _track(self, memory: _OdometryMemory, frame, omega: np.ndarray, dt: float, t: float,
                consistent) -> tuple[_OdometryMemory, bool]:
         """Aligns ``frame`` to the reference and advances the chained pose ^{C_0}T_{C_k}
         (predicted from the gyro and the last velocity when the alignment fails, is not
-        ``consistent(previous pose, new pose)`` or the reference is too old). Returns (the
+        ``consistent(previous pose, new pose, aligned by depth)`` or the reference is too old). Returns (the
         new memory, whether the frame is tracked)."""
         T_C0_pred = memory.T_C0_Ck @ np.linalg.inv(self._propagated_step(memory, omega, dt))
         if not self.params.gyro_initial_guess:
@@ -339,22 +400,37 @@ class RgbdOdometry(LeafSystem):
         if t - memory.t_reference > self.params.max_reference_age_s:
             # re-initialisation: too much has moved since the reference to align to it
             memory = replace(memory, T_C0_Ck=T_C0_pred)
-            if frame.usable_as_reference():
+            if self._usable_as_reference(frame):
                 memory = replace(memory, reference=frame, T_C0_Cref=T_C0_pred, t_reference=t)
             return memory, False
         guess = np.linalg.inv(T_C0_pred) @ memory.T_C0_Cref
-        result = estimate_motion_prepared(memory.reference, frame, self.params.dense, guess)
+        result, by_depth = self._align(memory.reference, frame, guess)
         tracked = result.valid
         T_C0_Ck = T_C0_pred
         if tracked:
             T_C0_Ck = memory.T_C0_Cref @ np.linalg.inv(result.T_cur_ref)
-            tracked = consistent(memory.T_C0_Ck, T_C0_Ck)
+            tracked = consistent(memory.T_C0_Ck, T_C0_Ck, by_depth)
             T_C0_Ck = T_C0_Ck if tracked else T_C0_pred
-        if tracked or frame.usable_as_reference():
+        if tracked or self._usable_as_reference(frame):
             # a frame without depth or texture is no reference: keep aligning to the last one
             return replace(memory, T_C0_Ck=T_C0_Ck, reference=frame, T_C0_Cref=T_C0_Ck,
                            t_reference=t), tracked
         return replace(memory, T_C0_Ck=T_C0_Ck), tracked
+
+    def _align(self, reference, frame, guess: np.ndarray):
+        """(result, aligned by depth): T_cur_ref of ``frame`` from the photometric
+        alignment, or from the depths where the view has no texture and the fallback is
+        on."""
+        p = self.params
+        result = estimate_motion_prepared(reference, frame, p.dense, guess)
+        if result.reason == "no texture" and p.depth_fallback:
+            return estimate_motion_depth(reference, frame, p.dense, p.depth, guess), True
+        return result, False
+
+    def _usable_as_reference(self, frame) -> bool:
+        """Frames are aligned to ``frame`` by texture, or by depth with the fallback on."""
+        p = self.params
+        return frame.usable_as_reference() or (p.depth_fallback and depth_usable(frame, p.dense, p.depth))
 
     def _propagated_step(self, memory: _OdometryMemory, omega: np.ndarray, dt: float) -> np.ndarray:
         """T_{C_k C_{k-1}} predicted from the gyro rotation Exp(omega dt) and the last

@@ -116,6 +116,29 @@ def test_gyro_bias_is_estimated():
     np.testing.assert_allclose(filt.GetOutputPort("phi_theta").Eval(context), [0.0, 0.0], atol=0.02 * DEG)
 
 
+@pytest.mark.parametrize("phi, theta", [(0.0, 0.0), (10 * DEG, -5 * DEG)])
+def test_vision_yaw_rate_bias_removes_the_vertical_gyro_bias(phi, theta):
+    """The z bias the accelerometer cannot see (test above) is removed by the vision's
+    psi_dot_bias along the vertical: psi_dot_hat goes to 0, roll/pitch stay."""
+    R = R_WQ(phi, theta, 0.0)
+    b_psi = 0.05
+    omega_m = -b_psi * (R.T @ np.array([0.0, 0.0, 1.0]))  # the body rate of a yaw rate b_psi
+    filt = AttitudeFilter()
+    simulator = Simulator(filt)
+    context = simulator.get_mutable_context()
+    filt.GetInputPort("a_m").FixValue(context, specific_force(R))
+    filt.GetInputPort("omega_m").FixValue(context, omega_m)
+    simulator.AdvanceTo(2.0)
+    assert filt.GetOutputPort("psi_dot_hat").Eval(context)[0] == pytest.approx(b_psi, abs=1e-3)
+    filt.GetInputPort("psi_dot_bias").FixValue(context, [b_psi])
+    simulator.AdvanceTo(3.0)
+    assert filt.GetOutputPort("psi_dot_hat").Eval(context)[0] == pytest.approx(0.0, abs=1e-4)
+    np.testing.assert_allclose(filt.GetOutputPort("phi_theta").Eval(context), [phi, theta], atol=0.05 * DEG)
+    filt.GetInputPort("psi_dot_bias").FixValue(context, [float("nan")])  # ignored, as unconnected
+    simulator.AdvanceTo(3.5)
+    assert filt.GetOutputPort("psi_dot_hat").Eval(context)[0] == pytest.approx(b_psi, abs=1e-3)
+
+
 def truth_R(axis, t, rate):
     """Tilted (phi 10 deg, theta -5 deg) vehicle turning at ``rate`` about z_Q or the vertical."""
     if axis == "body_z":
@@ -237,7 +260,7 @@ def test_drag_manoeuvre_error_budget():
 def test_no_direct_feedthrough_and_port_layout():
     filt = AttitudeFilter()
     assert not filt.HasAnyDirectFeedthrough()
-    assert [filt.get_input_port(i).get_name() for i in range(2)] == ["a_m", "omega_m"]
+    assert [filt.get_input_port(i).get_name() for i in range(3)] == ["a_m", "omega_m", "psi_dot_bias"]
     names = [filt.get_output_port(i).get_name() for i in range(4)]
     assert names == ["phi_theta", "omega_hat", "quaternion", "nan_events"]
     assert [filt.get_output_port(i).size() for i in range(4)] == [2, 3, 4, 1]

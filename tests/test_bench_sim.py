@@ -10,9 +10,9 @@ from analysis import bench_sim
 
 def _fake_stage(costs):
     """run_stage stand-in: the stage's wall seconds per simulated second from ``costs``."""
-    def run(scenario, duration, overrides):
+    def run(scenario, duration, overrides, extra=()):
         cost = costs[len(run.calls)]
-        run.calls.append(overrides)
+        run.calls.append(overrides + extra)
         return {"sim_s": duration, "wall_s": cost * duration, "realtime_factor": round(1 / cost, 2),
                 "wall_per_sim_s": cost}
     run.calls = []
@@ -36,16 +36,19 @@ def test_stages_run_in_order_and_report_what_each_adds(monkeypatch):
 
 
 def test_main_prints_json_with_the_stage_table(monkeypatch, capsys):
-    monkeypatch.setattr(bench_sim, "run_stage", _fake_stage([0.5] * 5))
-    assert bench_sim.main(["--json", "--duration", "1"]) == 0
+    fake = _fake_stage([0.5] * 5)
+    monkeypatch.setattr(bench_sim, "run_stage", fake)
+    assert bench_sim.main(["--json", "--duration", "1", "--set", "library_threads=null"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["duration_s"] == 1.0 and len(report["stages"]) == 5
+    assert report["overrides"] == ["library_threads=null"]
+    assert all(call[-1] == "library_threads=null" for call in fake.calls)  # every stage
     assert {"no_camera", "rgbd", "full_loop", "full_loop_rtf", "machine"} <= set(report)
 
 
 def test_a_real_stage_measures_a_short_flight():
     result = bench_sim.run_stage(str(bench_sim.SCENARIOS_DIR / "arena_scripted.yaml"), 0.2,
-                                 bench_sim.STAGES[0][2])
+                                 bench_sim.STAGES[0][2], ("library_threads=null",))
     assert result["sim_s"] == pytest.approx(0.2)
     assert result["wall_s"] > 0 and result["wall_per_sim_s"] > 0
 

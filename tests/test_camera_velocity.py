@@ -20,7 +20,7 @@ from pydrake.autodiffutils import AutoDiffXd
 from scipy.linalg import expm
 
 from systems import frames as F
-from systems.camera_velocity import (v_C_from_v_Q, v_Ck_from_camera_poses,
+from systems.camera_velocity import (yaw_change_from_camera_poses, v_C_from_v_Q, v_Ck_from_camera_poses,
                                      v_H_from_camera_poses, v_H_from_v_Q, v_Q_from_v_C)
 
 DEG = math.pi / 180.0
@@ -194,3 +194,14 @@ def test_autodiff_passes_through():
     assert v_H.dtype == object
     np.testing.assert_allclose([x.derivatives()[0] for x in v_H],
                                F.R_HQ(PHI, THETA)[:, 0], atol=1e-15)
+
+
+def test_yaw_change_from_camera_poses_recovers_the_yaw_between_tilted_poses():
+    """Two body attitudes (phi, theta, psi) -> camera poses in C_0 -> psi_k - psi_{k-1}."""
+    R_QC = F.R_QC(math.radians(45.0), math.radians(30.0))
+    a, b = (0.1, -0.05, 0.3), (0.12, -0.02, 0.3 + 0.04)
+    R_C0 = (F.R_WQ(*a) @ R_QC).T  # world -> C_0 at attitude a
+    R_C0Ckm1, R_C0Ck = R_C0 @ F.R_WQ(*a) @ R_QC, R_C0 @ F.R_WQ(*b) @ R_QC
+    d_psi = yaw_change_from_camera_poses(R_C0Ckm1, R_C0Ck, R_QC, a[:2], b[:2])
+    assert d_psi == pytest.approx(0.04, abs=1e-12)
+    assert yaw_change_from_camera_poses(R_C0Ck, R_C0Ckm1, R_QC, b[:2], a[:2]) == pytest.approx(-0.04, abs=1e-12)

@@ -75,14 +75,14 @@ class Rig:
         color.mutable_data[:, :, :3] = gray[:, :, None]
         color.mutable_data[:, :, 3] = 255
         depth = ImageDepth32F(W, H)
-        depth.mutable_data[:] = depth_value
+        depth.mutable_data[:, :, 0] = depth_value
         self.diagram.GetInputPort("color_image").FixValue(self.root, color)
         self.diagram.GetInputPort("depth_image").FixValue(self.root, depth)
         self.simulator.AdvanceTo((self.k + 0.5) / FPS)  # fires the frame event at k / FPS
         self.k += 1
         return {name: self.system.GetOutputPort(name).Eval(self.context).copy()
                 for name in ("v_hat", "valid", "odometry_failures", "sigma_v",
-                             "time_since_frame", "accel_bias_hat")}
+                             "time_since_frame", "accel_bias_hat", "psi_dot_bias_hat")}
 
 
 def _fly_right(rig, speed, frames):
@@ -188,6 +188,75 @@ def test_the_acceleration_bias_is_learnt_and_removed():
     assert abs(out["v_hat"][0] - SPEED) < unlearnt / 5
 
 
+def test_the_yaw_rate_bias_is_learnt_from_the_camera_rotation():
+    """The gyro reads a yaw rate the images do not show; fed back as the attitude filter
+    does (omega_hat = omega_m - b_psi), the estimate converges to the gyro's bias, and a
+    frame pair beyond the innovation gate teaches nothing."""
+    bias, tau = 0.03, 1.0
+    rig = Rig(yaw_rate_bias_time_constant_s=tau)
+    out = rig.step(_frame(0.0))
+    for k in range(1, 180):  # 6 s = 6 tau
+        rig.inputs(omega=[0.0, 0.0, bias - out["psi_dot_bias_hat"][0]], phi_theta=[0.0, 0.0])
+        out = rig.step(_frame(k * 1.0))
+    assert out["psi_dot_bias_hat"][0] == pytest.approx(bias, abs=0.003)
+    assert out["valid"][0] == 1.0
+    # the update by hand: b_psi + error / tau, nothing beyond the 0.02 rad gate, bounded
+    estimate = np.zeros(11)
+    rig.system._learn_yaw_rate_bias(estimate, 0.01)
+    assert estimate[10] == pytest.approx(0.01 / tau)
+    rig.system._learn_yaw_rate_bias(estimate, 0.03)
+    assert estimate[10] == pytest.approx(0.01 / tau)
+    for _ in range(20):
+        rig.system._learn_yaw_rate_bias(estimate, 0.019)
+    assert estimate[10] == rig.system.params.max_yaw_rate_bias_radps
+
+
+def test_the_yaw_rate_bias_is_not_learnt_when_off():
+    rig = Rig(yaw_rate_bias_time_constant_s=None)
+    rig.inputs(omega=[0.0, 0.0, 0.03], phi_theta=[0.0, 0.0])
+    out = _fly_right(rig, SPEED, 30)
+    assert out["psi_dot_bias_hat"][0] == 0.0
+
+
+def _room_depth(x_C: float) -> np.ndarray:
+    """Depth of a room (floor 1 m below, a wall 3 m ahead, walls 0.6 m to the left and
+    1.2 m to the right of the start, in C_0) seen from a camera moved by ``x_C`` along x_C."""
+    u, v = np.meshgrid(np.arange(W), np.arange(H))
+    ray_x, ray_y = (u - K[0, 2]) / F, (v - K[1, 2]) / F  # ray (x, y, 1) in C
+    with np.errstate(divide="ignore"):
+        hits = [np.where(ray_y > 0, 1.0 / ray_y, np.inf), np.full((H, W), 3.0),
+                np.where(ray_x < 0, (-0.6 - x_C) / ray_x, np.inf),
+                np.where(ray_x > 0, (1.2 - x_C) / ray_x, np.inf)]
+    return np.minimum.reduce(hits).astype(np.float32)
+
+
+@pytest.mark.parametrize("fallback", [True, False])
+def test_a_blank_view_of_a_room_is_tracked_by_its_depth(fallback):
+    """Texture lost in flight, the room's shape still seen: the depth fallback keeps a
+    valid v_hat (off: every blank frame fails and the estimate runs on the IMU). The
+    first blank frame fails either way: its reference, the last textured frame, is a
+    plane."""
+    rig = Rig(depth_fallback=fallback, **NO_BIAS_LEARNING)
+    _fly_right(rig, SPEED, 15)
+    blank = np.full((H, W), 128, np.uint8)
+    outs = [rig.step(blank, _room_depth(k * SPEED / FPS)) for k in range(15, 40)]
+    failures = outs[-1]["odometry_failures"][0]
+    if fallback:
+        assert sum(o["valid"][0] for o in outs) >= 22 and failures <= 3
+        assert all(o["valid"][0] == 1.0 for o in outs[-5:])
+        np.testing.assert_allclose(outs[-1]["v_hat"], [SPEED, 0.0, 0.0], atol=0.02)
+    else:
+        assert all(o["valid"][0] == 0.0 for o in outs) and failures == 25
+
+
+def test_a_blank_view_of_one_plane_is_not_tracked_by_depth():
+    """A plane does not fix the motion along it: the fallback refuses it."""
+    rig = Rig(**NO_BIAS_LEARNING)
+    for _ in range(10):
+        out = rig.step(np.full((H, W), 128, np.uint8))
+    assert out["valid"][0] == 0.0
+
+
 def test_a_wrong_relock_is_rejected_and_consistent_frames_restore_trust():
     rig = Rig(**NO_BIAS_LEARNING)
     px = F * SPEED / (Z * FPS)
@@ -216,7 +285,9 @@ def test_a_wrong_relock_is_rejected_and_consistent_frames_restore_trust():
 
 @pytest.mark.parametrize("field, value", [("sigma_odometry_mps", 0.0), ("recovery_frames", 0),
                                           ("recovery_gate_chi2", float("nan")),
-                                          ("accel_bias_uncertainty_mps2", -1.0)])
+                                          ("accel_bias_uncertainty_mps2", -1.0),
+                                          ("yaw_rate_bias_time_constant_s", 0.0),
+                                          ("yaw_innovation_gate_rad", -1.0)])
 def test_invalid_health_parameters_are_named(field, value):
     with pytest.raises(ValueError, match=field):
         RgbdOdometryParams(**{field: value}).validate()
