@@ -161,8 +161,9 @@ def _evaluate_depth(ref: DepthReference, cur: FrameLevel, T: np.ndarray, sigma0:
 
 
 def structure_ratio(H: np.ndarray, mean_depth: float) -> float:
-    """Smallest over largest eigenvalue of J^T W J with the rotation rows and columns
-    scaled by the mean depth (so both blocks are in metres)."""
+    """Smallest over largest eigenvalue of a 6 x 6 normal matrix H (e.g. J J^T) with its
+    rotation rows and columns divided by the mean depth, so that a rotation and a
+    translation that move the points equally weigh equally (scale-free)."""
     S = np.diag([mean_depth] * 3 + [1.0] * 3)
     S_inv = np.linalg.inv(S)
     eigenvalues = np.linalg.eigvalsh(S_inv @ H @ S_inv)

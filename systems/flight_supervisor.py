@@ -13,7 +13,8 @@ lost). The estimate is untrusted when its 1-sigma error ``sigma_v`` exceeds
 
     FLYING --(untrusted)--> HOLD --(trusted for resume_after_s)--> FLYING
     HOLD --(hold_timeout_s, or landing_time_s)--> FAILSAFE_LANDING --(touch-down)--> LANDED
-    FAILSAFE_LANDING --(trusted for resume_after_s)--> FLYING
+    FAILSAFE_LANDING --(trusted for resume_after_s)--> FLYING (climbing back to the height
+                                                            at which HOLD began)
 
 HOLD: zero velocity reference, no yaw-rate command, no pan, the tracker's velocity
 integrators frozen (``failsafe`` = FAILSAFE_HOLD): the tracker brakes on the
@@ -119,6 +120,10 @@ class SupervisorParams:
     failsafe_landing_level: bool = False
     """FAILSAFE_LANDING with the horizontal velocity loop off, the attitude held level
     (True), or still braking on the IMU-propagated estimate as in HOLD (False)."""
+    resume_height: bool = True
+    """Back in FLYING after a failsafe, climb back to the commanded height at which HOLD
+    began (as the take-off climbs, on top of the operator's command): the operator gets
+    the vehicle back where the estimate was lost, not where the failsafe landing left it."""
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
@@ -152,8 +157,8 @@ _OPERATOR_FAILSAFE = {FlightMode.HOLD: 1.0, FlightMode.FAILSAFE_LANDING: 2.0}
 
 # state: mode, height above the resting height [m] (gained in the take-off, then commanded),
 # time spent stopped while landing [s], time in mode [s], time the velocity estimate has
-# been trusted in a row [s]
-_MODE, _HEIGHT, _STOPPED, _IN_MODE, _TRUSTED = range(5)
+# been trusted in a row [s], height to climb back to after a failsafe [m] (-inf: none)
+_MODE, _HEIGHT, _STOPPED, _IN_MODE, _TRUSTED, _RESUME_HEIGHT = range(6)
 
 
 class FlightSupervisor(LeafSystem):
@@ -196,7 +201,7 @@ class FlightSupervisor(LeafSystem):
         self._psi_dot_cmd = self.DeclareVectorInputPort("psi_dot_command", 1)
         self._v_hat = self.DeclareVectorInputPort("v_hat", 3)
         self._sigma_v = self.DeclareVectorInputPort("sigma_v", 1)
-        self._internal = int(self.DeclareDiscreteState(5))
+        self._internal = int(self.DeclareDiscreteState([0.0] * _RESUME_HEIGHT + [-math.inf]))
         self._outputs = []
         for name, size in (("v_r", 3), ("psi_dot_r", 1), ("enable", 1), ("mode", 1), ("flying", 1),
                            ("pan_gate", 1), ("failsafe", 1), ("tracker_failsafe", 1)):
@@ -205,12 +210,24 @@ class FlightSupervisor(LeafSystem):
             self._outputs.append(int(index))
         self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, 0.0, self._update)
 
+    def _climb_speed(self, remaining: float) -> float:
+        """The take-off speed, slowing down (1/s times the ``remaining`` height) near the
+        target so that a climb ends without overshoot [m/s, up]."""
+        return min(self.params.takeoff_speed_mps, max(_MIN_CLIMB_MPS, remaining))
+
     def _takeoff_velocity(self, height: float) -> list:
-        """Climb at the take-off speed, slowing down (1/s times the remaining height) near
-        the target so that the climb ends without overshoot (NED: up is -z)."""
+        """Climb to the take-off height (NED: up is -z)."""
         p = self.params
-        remaining = p.takeoff_height_m - p.ground_clearance_m - height
-        return [0.0, 0.0, -min(p.takeoff_speed_mps, max(_MIN_CLIMB_MPS, remaining))]
+        return [0.0, 0.0, -self._climb_speed(p.takeoff_height_m - p.ground_clearance_m - height)]
+
+    def _with_resume_climb(self, x: list, v_r) -> list:
+        """FLYING's reference with the climb back to the height at which HOLD began, while
+        the commanded height is below it (the target is dropped once reached)."""
+        remaining = x[_RESUME_HEIGHT] - x[_HEIGHT]
+        if not self.params.resume_height or remaining <= _TAKEOFF_TOLERANCE_M:
+            x[_RESUME_HEIGHT] = -math.inf
+            return list(v_r)
+        return [v_r[0], v_r[1], min(v_r[2], -self._climb_speed(remaining))]
 
     def trusted(self, v_hat, sigma_v: float) -> bool:
         """Whether the velocity estimate may be flown on (module docstring)."""
@@ -249,6 +266,7 @@ class FlightSupervisor(LeafSystem):
             new_mode = FlightMode.LANDING
         elif mode == FlightMode.FLYING and not trusted:
             new_mode = FlightMode.HOLD
+            x[_RESUME_HEIGHT] = x[_HEIGHT]
         elif mode == FlightMode.HOLD:
             if landing_due or x[_IN_MODE] >= p.hold_timeout_s:
                 new_mode = FlightMode.FAILSAFE_LANDING
@@ -291,7 +309,8 @@ class FlightSupervisor(LeafSystem):
         mode = self._next_mode(x, context.get_time(), v_hat, trusted, v_r_z)
         v_r, psi_dot_r = [0.0, 0.0, 0.0], [0.0]
         if mode == FlightMode.FLYING:
-            v_r, psi_dot_r = self._v_cmd.Eval(context), self._psi_dot_cmd.Eval(context)
+            v_r = self._with_resume_climb(x, self._v_cmd.Eval(context))
+            psi_dot_r = self._psi_dot_cmd.Eval(context)
         elif mode == FlightMode.TAKEOFF:
             v_r = self._takeoff_velocity(x[_HEIGHT])
         elif mode == FlightMode.LANDING:

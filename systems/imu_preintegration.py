@@ -14,7 +14,11 @@ psi (the integral of psi_dot_hat from the gyro), so a vector x_H is R_z(psi) x_H
 
 A reader differencing two samples (psi_j, V_j), (psi_k, V_k) gets the velocity change
 between them in H_k as R_z(-psi_k) (V_k - V_j), and the turn of H as psi_k - psi_j.
-Samples with a non-finite input are not summed (the sum holds) and are counted.
+
+It also sums the specific force's x and y in Q, S <- S + dT (a_m,x, a_m,y): the rotor
+drag the accelerometer measures there (ref. [18]; the thrust is along z_Q), whose mean
+over a frame interval, (S_k - S_j) / (t_k - t_j), the odometry turns into a velocity.
+Samples with a non-finite input are not summed (the sums hold) and are counted.
 """
 
 import math
@@ -23,8 +27,8 @@ from pydrake.systems.framework import LeafSystem
 
 GRAVITY = 9.81  # m/s^2
 
-#: state layout: psi [rad], V (3) [m/s, H_0], count of samples not summed
-PSI, V, SKIPPED = 0, slice(1, 4), 4
+#: state layout: psi [rad], V (3) [m/s, H_0], count of samples not summed, S (2) [m/s, Q]
+PSI, V, SKIPPED, S_Q = 0, slice(1, 4), 4, slice(5, 7)
 
 
 def a_H_from_specific_force(a_m, phi: float, theta: float) -> tuple:
@@ -49,8 +53,8 @@ class ImuPreintegration(LeafSystem):
         - integral
 
     ``a_m``: specific force in Q [m/s^2]; ``omega_hat``: ^Q omega_hat_Q [rad/s];
-    ``phi_theta_hat`` [rad]; ``integral``: (psi [rad], V [m/s, H_0], samples skipped),
-    from the state.
+    ``phi_theta_hat`` [rad]; ``integral``: (psi [rad], V [m/s, H_0], samples skipped,
+    S [m/s, x and y of Q]), from the state.
     """
 
     def __init__(self, period_s: float):
@@ -61,7 +65,7 @@ class ImuPreintegration(LeafSystem):
         self._a_m = self.DeclareVectorInputPort("a_m", 3)
         self._omega = self.DeclareVectorInputPort("omega_hat", 3)
         self._attitude = self.DeclareVectorInputPort("phi_theta_hat", 2)
-        self._state = self.DeclareDiscreteState(5)
+        self._state = self.DeclareDiscreteState(7)
         self.DeclareStateOutputPort("integral", self._state)
         self.DeclarePeriodicDiscreteUpdateEvent(period_s, 0.0, self._update)
 
@@ -79,4 +83,6 @@ class ImuPreintegration(LeafSystem):
         x[1] += dt * (c * a_x - s * a_y)
         x[2] += dt * (s * a_x + c * a_y)
         x[3] += dt * a_z
+        x[5] += dt * a_m[0]
+        x[6] += dt * a_m[1]
         x[PSI] = psi + dt * (math.sin(phi) * w_y + math.cos(phi) * w_z) / math.cos(theta)

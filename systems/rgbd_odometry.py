@@ -45,6 +45,16 @@ output as ``psi_dot_bias_hat`` for the attitude filter's ``psi_dot_bias`` input,
 yaw rate the map's eq. 14, the feedback and the tracker use is corrected where the
 gyro alone drifts.
 
+Aiding the failed frames (``systems/inertial_aiding.py``): in a sustained acceleration
+the attitude filter takes the thrust axis for "up", and the acceleration vanishes from
+the IMU propagation. Two measurements that need no texture bound the drift: the rotor
+drag in the specific force's x and y in Q (ref. [18], Martin and Salaun; from the
+preintegrated sum S), which pulls ^Q v_xy with ``drag_time_constant_s``, its offset
+b_drag learnt like b_hat while frames are accepted; and the floor's depth below O_Q
+(the optional ``floor_point`` input, ``systems/floor_below.py``), which corrects v_z in
+a third-order complementary filter (``floor_aiding_rad_per_s``) from the first failed
+frame until a frame is accepted.
+
 Health. The outputs say how good v_hat is: ``valid`` (this frame was tracked and
 accepted), ``time_since_frame`` (since the last trusted frame) and ``sigma_v``, the 1-sigma
 error of each component, grown from ``sigma_odometry_mps`` while on the IMU alone by the
@@ -78,6 +88,7 @@ from systems.camera_velocity import (v_C_from_v_Q, v_Ck_from_camera_poses, v_H_f
 from systems.dense_odometry import DenseOdometryParams, estimate_motion_prepared, prepare_frame
 from systems.depth_alignment import DepthAlignmentParams, depth_usable, estimate_motion_depth
 from systems.frames import rotate_z, so3_exp, v_Q_from_v_H
+from systems.inertial_aiding import drag_aided, drag_offset, drag_velocity, floor_aided
 from systems.one_euro_filter import OneEuroParams, one_euro_rotation, one_euro_vector
 from systems.shared_value import SharedValue
 
@@ -117,14 +128,25 @@ class RgbdOdometryParams:
     attitude estimate's error (0.2-0.9 deg in the arena) times g, which varies faster
     than the estimate follows (measured: 0.03-0.08 m/s^2 horizontally)."""
     bias_time_constant_s: float = 3.0
-    """tau_b: time constant of the online acceleration-bias estimate [s]."""
+    """tau_b: time constant of the online acceleration-bias estimates (b_hat, b_drag) [s]."""
+    drag_time_constant_s: float | None = 1.0
+    """tau_drag: time constant of the drag aiding of failed frames [s] (module
+    docstring); None: the velocity is propagated by the IMU alone."""
+    floor_aiding_rad_per_s: float | None = 1.5
+    """w: bandwidth of the floor aiding of failed frames' vertical velocity [rad/s]
+    (module docstring: a triple pole at -w; against a 0.1 m/s^2 bias the error peaks at
+    0.05 m/s after 1 s and is gone by 5 s, 0.08 m/s with w = 1); None: off."""
+    floor_innovation_gate_m: float = 0.1
+    """A floor depth that differs by more than this from the prediction [m] re-references
+    the floor aiding instead of correcting the velocity."""
     max_bias_mps2: float = 0.5
     """Bound on each component of the bias estimate [m/s^2]."""
     yaw_rate_bias_time_constant_s: float | None = 2.0
     """tau_psi: time constant of the vision's yaw-rate bias estimate [s] (module
     docstring); None: not learnt (the output stays 0)."""
     max_yaw_rate_bias_radps: float = 0.1
-    """Bound on the yaw-rate bias estimate [rad/s] (the attitude filter's bias_limit)."""
+    """Bound on the yaw-rate bias estimate [rad/s] (as the attitude filter's default
+    bias_limit)."""
     yaw_innovation_gate_rad: float = 0.02
     """A frame pair whose gyro and vision yaw changes differ by more than this [rad]
     does not teach the bias (a mis-aligned frame, not a bias: 0.02 rad in 33 ms would
@@ -149,10 +171,13 @@ class RgbdOdometryParams:
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"velocity_source.odometry.{name} must be positive, "
                                  f"got {getattr(self, name)!r}")
-        tau_psi = self.yaw_rate_bias_time_constant_s
-        if tau_psi is not None and not (np.isfinite(tau_psi) and tau_psi > 0):
-            raise ValueError("velocity_source.odometry.yaw_rate_bias_time_constant_s must be "
-                             f"positive or null, got {tau_psi!r}")
+        for name in ("yaw_rate_bias_time_constant_s", "drag_time_constant_s", "floor_aiding_rad_per_s"):
+            tau = getattr(self, name)
+            if tau is not None and not (np.isfinite(tau) and tau > 0):
+                raise ValueError(f"velocity_source.odometry.{name} must be positive or null, got {tau!r}")
+        if not (np.isfinite(self.floor_innovation_gate_m) and self.floor_innovation_gate_m > 0):
+            raise ValueError("velocity_source.odometry.floor_innovation_gate_m must be positive, "
+                             f"got {self.floor_innovation_gate_m!r}")
         for name in ("accel_bias_uncertainty_mps2", "max_bias_mps2", "max_yaw_rate_bias_radps",
                      "yaw_innovation_gate_rad"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
@@ -200,8 +225,11 @@ class _OdometryMemory:
 
 
 # discrete state layout: ^H v_hat_Q, valid flag, failure count, sigma_v, time since the
-# last trusted frame, acceleration-bias estimate b_hat (H), yaw-rate bias b_psi
+# last trusted frame, acceleration-bias estimate b_hat (H), yaw-rate bias b_psi, offset
+# b_drag of the specific force's x, y in Q
 _V, _VALID, _FAILURES, _SIGMA, _SINCE, _BIAS, _YAW_BIAS = slice(0, 3), 3, 4, 5, 6, slice(7, 10), 10
+# + the floor aiding's d_hat (NaN: not referenced) and b_f
+_DRAG_BIAS, _FLOOR, _FLOOR_BIAS = slice(11, 13), 13, 14
 _OUTPUTS = (("v_hat", _V), ("valid", slice(_VALID, _VALID + 1)),
             ("odometry_failures", slice(_FAILURES, _FAILURES + 1)),
             ("sigma_v", slice(_SIGMA, _SIGMA + 1)), ("time_since_frame", slice(_SINCE, _SINCE + 1)),
@@ -220,6 +248,7 @@ class RgbdOdometry(LeafSystem):
         - omega_hat
         - phi_theta_hat
         - imu_integral
+        - floor_point
         output_ports:
         - v_hat
         - valid
@@ -231,8 +260,9 @@ class RgbdOdometry(LeafSystem):
 
     ``depth_image`` in metres with NaN for invalid pixels (``DepthNoiseModel``);
     ``omega_hat``: ^Q omega_hat_Q [rad/s]; ``phi_theta_hat`` [rad]; ``imu_integral``:
-    the ``ImuPreintegration`` output (psi, V, skipped) for the propagation between
-    accepted frames. ``imu_period_s``: the IMU's sample period (sigma_v). Outputs are
+    the ``ImuPreintegration`` output (psi, V, skipped, S) for the propagation between
+    accepted frames; ``floor_point`` (optional): the ``FloorBelow`` output for the
+    floor aiding. ``imu_period_s``: the IMU's sample period (sigma_v). Outputs are
     held between frames: ``v_hat`` [m/s, H]; ``valid`` (1 when this frame was tracked
     and accepted); ``odometry_failures`` (count; frames that did not arrive — images of
     the wrong size, e.g. empty — count as failed); ``sigma_v`` [m/s] and
@@ -242,7 +272,7 @@ class RgbdOdometry(LeafSystem):
 
     def __init__(self, params: RgbdOdometryParams, K: np.ndarray, width: int, height: int,
                  period_s: float, offset_s: float, R_QC: np.ndarray, p_QC: np.ndarray,
-                 imu_period_s: float):
+                 imu_period_s: float, drag_per_mass_1ps: float | None = None):
         super().__init__()
         params.validate()
         self.params, self.period_s, self.imu_period_s = params, period_s, imu_period_s
@@ -253,9 +283,14 @@ class RgbdOdometry(LeafSystem):
         self._depth = self.DeclareAbstractInputPort("depth_image", AbstractValue.Make(ImageDepth32F(width, height)))
         self._omega = self.DeclareVectorInputPort("omega_hat", 3)
         self._attitude = self.DeclareVectorInputPort("phi_theta_hat", 2)
-        self._imu = self.DeclareVectorInputPort("imu_integral", 5)
+        self._imu = self.DeclareVectorInputPort("imu_integral", 7)
+        if drag_per_mass_1ps is not None and not (np.isfinite(drag_per_mass_1ps) and drag_per_mass_1ps > 0):
+            raise ValueError(f"RgbdOdometry: drag_per_mass_1ps must be positive or None, got {drag_per_mass_1ps!r}")
+        self._drag = drag_per_mass_1ps if params.drag_time_constant_s is not None else None
         self._memory = self.DeclareAbstractState(AbstractValue.Make(SharedValue(_OdometryMemory())))
-        initial = np.zeros(_YAW_BIAS + 1)
+        self._floor = self.DeclareVectorInputPort("floor_point", 4)
+        initial = np.zeros(_FLOOR_BIAS + 1)
+        initial[_FLOOR] = np.nan
         initial[_SIGMA] = params.sigma_odometry_mps
         self._estimate = self.DeclareDiscreteState(initial)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, offset_s, self._on_frame)
@@ -293,7 +328,7 @@ class RgbdOdometry(LeafSystem):
 
         def consistent(T_C0_prev: np.ndarray, T_C0_Ck: np.ndarray, by_depth: bool) -> bool:
             """The recovery gate, on the unfiltered motion of this frame (eq. 9); a frame
-            aligned by depth alone always passes through it."""
+            aligned by depth alone is always checked by it."""
             if not (memory.recovering or by_depth):
                 return True
             v_raw = v_H_from_camera_poses(T_C0_Ck[:3, :3], T_C0_Ck[:3, 3], T_C0_prev[:3, 3], dt,
@@ -301,7 +336,7 @@ class RgbdOdometry(LeafSystem):
             return self._consistent(v_raw, v_imu, t - memory.t_trusted)
 
         T_C0_prev = memory.T_C0_Ck
-        memory, tracked = self._track(memory, frame, omega, dt, t, consistent)
+        memory, tracked, by_depth = self._track(memory, frame, omega, dt, t, consistent)
         p_prev = memory.p_hat
         memory = replace(self._filter_pose(memory, dt), t_last=t)
         if p_prev is None:  # first motion: no filtered previous pose to differentiate yet
@@ -319,19 +354,25 @@ class RgbdOdometry(LeafSystem):
         if accepted:
             if memory.accepted_in_a_row > 0 and self._consistent(v_H, v_imu, 0.0):
                 self._learn_bias(estimate, v_H - v_imu)
-                d_psi_vision = yaw_change_from_camera_poses(
-                    T_C0_prev[:3, :3], memory.T_C0_Ck[:3, :3], self._R_QC, memory.tilt_last, (phi, theta))
-                self._learn_yaw_rate_bias(estimate, integral[0] - memory.imu_last[0] - d_psi_vision)
+                self._learn_drag_bias(estimate, memory.imu_last, integral, dt, v_Q)
+                if not by_depth:  # a depth alignment's rotation is too coarse (up to 0.5 deg)
+                    d_psi_vision = yaw_change_from_camera_poses(
+                        T_C0_prev[:3, :3], memory.T_C0_Ck[:3, :3], self._R_QC, memory.tilt_last, (phi, theta))
+                    self._learn_yaw_rate_bias(estimate, integral[0] - memory.imu_last[0] - d_psi_vision)
             in_a_row = memory.accepted_in_a_row + 1
             memory = replace(memory, accepted_in_a_row=in_a_row, v_C=v_C)
             if in_a_row >= self.params.recovery_frames:
                 memory = replace(memory, t_trusted=t, recovering=False)
             estimate[_V] = v_H
+            estimate[_FLOOR], estimate[_FLOOR_BIAS] = np.nan, 0.0
         else:
-            v_Q_imu = v_Q_from_v_H(v_imu, phi, theta)
+            v_H_aided = v_H_from_v_Q(self._drag_aided(v_Q_from_v_H(v_imu, phi, theta), memory.imu_last,
+                                                      integral, dt, estimate), phi, theta)
+            v_H_aided[2] = self._floor_aided_v_z(v_H_aided[2], dt, estimate, self._floor_depth(context))
             memory = replace(memory, accepted_in_a_row=0, recovering=True,
-                             v_C=v_C_from_v_Q(v_Q_imu, omega, self._R_QC, self._p_QC))  # eq. 11
-            estimate[_V] = v_imu
+                             v_C=v_C_from_v_Q(v_Q_from_v_H(v_H_aided, phi, theta), omega,
+                                              self._R_QC, self._p_QC))  # eq. 11
+            estimate[_V] = v_H_aided
         since = t - memory.t_trusted
         estimate[_VALID] = 1.0 if accepted else 0.0
         estimate[_SINCE] = since
@@ -377,6 +418,49 @@ class RgbdOdometry(LeafSystem):
         estimate[_BIAS] = np.clip(estimate[_BIAS] - innovation / p.bias_time_constant_s,
                                   -p.max_bias_mps2, p.max_bias_mps2)
 
+    def _floor_depth(self, context) -> float:
+        """d of the ``floor_point`` input [m]; NaN when unconnected or not valid."""
+        if not self._floor.HasValue(context):
+            return float("nan")
+        point = self._floor.Eval(context)
+        return float(point[2]) if point[3] > 0.5 and np.isfinite(point[2]) else float("nan")
+
+    def _floor_aided_v_z(self, v_z: float, dt: float, estimate: np.ndarray, d: float) -> float:
+        """^H v_z of a failed frame corrected by the floor's depth d (``inertial_aiding``)."""
+        p = self.params
+        if p.floor_aiding_rad_per_s is None:
+            return v_z
+        v_z, estimate[_FLOOR], estimate[_FLOOR_BIAS] = floor_aided(
+            v_z, d, estimate[_FLOOR], estimate[_FLOOR_BIAS], dt, p.floor_aiding_rad_per_s,
+            p.floor_innovation_gate_m)
+        return v_z
+
+    def _mean_drag_force(self, last: np.ndarray, integral: np.ndarray, dt: float):
+        """Mean x, y specific force in Q over the interval [m/s^2], or None without the
+        aiding or the interval."""
+        if self._drag is None or last is None or not dt > 0:
+            return None
+        return (integral[5:7] - last[5:7]) / dt
+
+    def _drag_aided(self, v_Q: np.ndarray, last, integral, dt: float, estimate: np.ndarray) -> np.ndarray:
+        """^Q v with x, y pulled towards the drag's velocity (``inertial_aiding``)."""
+        mean = self._mean_drag_force(last, integral, dt)
+        if mean is None:
+            return v_Q
+        v_drag = drag_velocity(mean, estimate[_DRAG_BIAS], self._drag)
+        return drag_aided(v_Q, v_drag, dt, self.params.drag_time_constant_s)
+
+    def _learn_drag_bias(self, estimate: np.ndarray, last, integral, dt: float, v_Q: np.ndarray) -> None:
+        """b_drag <- b_drag + (f + (k/m) ^Q v_xy - b_drag) dT / tau_b, bounded."""
+        mean = self._mean_drag_force(last, integral, dt)
+        if mean is None:
+            return
+        p = self.params
+        offset = drag_offset(mean, v_Q, self._drag)
+        step = min(1.0, dt / p.bias_time_constant_s)
+        estimate[_DRAG_BIAS] = np.clip(estimate[_DRAG_BIAS] + step * (offset - estimate[_DRAG_BIAS]),
+                                       -p.max_bias_mps2, p.max_bias_mps2)
+
     def _learn_yaw_rate_bias(self, estimate: np.ndarray, d_psi_error: float) -> None:
         """b_psi <- b_psi + (Delta psi_imu - Delta psi_vision) / tau_psi, bounded; a pair
         beyond the innovation gate teaches nothing (module docstring)."""
@@ -387,22 +471,22 @@ class RgbdOdometry(LeafSystem):
         estimate[_YAW_BIAS] = min(max(b_psi, -p.max_yaw_rate_bias_radps), p.max_yaw_rate_bias_radps)
 
     def _track(self, memory: _OdometryMemory, frame, omega: np.ndarray, dt: float, t: float,
-               consistent) -> tuple[_OdometryMemory, bool]:
+               consistent) -> tuple[_OdometryMemory, bool, bool]:
         """Aligns ``frame`` to the reference and advances the chained pose ^{C_0}T_{C_k}
         (predicted from the gyro and the last velocity when the alignment fails, is not
-        ``consistent(previous pose, new pose, aligned by depth)`` or the reference is too old). Returns (the
-        new memory, whether the frame is tracked)."""
+        ``consistent(previous pose, new pose, aligned by depth)`` or the reference is too
+        old). Returns (the new memory, whether the frame is tracked, whether by depth)."""
         T_C0_pred = memory.T_C0_Ck @ np.linalg.inv(self._propagated_step(memory, omega, dt))
         if not self.params.gyro_initial_guess:
             T_C0_pred = memory.T_C0_Ck
         if frame is None:
-            return replace(memory, T_C0_Ck=T_C0_pred), False
+            return replace(memory, T_C0_Ck=T_C0_pred), False, False
         if t - memory.t_reference > self.params.max_reference_age_s:
             # re-initialisation: too much has moved since the reference to align to it
             memory = replace(memory, T_C0_Ck=T_C0_pred)
             if self._usable_as_reference(frame):
                 memory = replace(memory, reference=frame, T_C0_Cref=T_C0_pred, t_reference=t)
-            return memory, False
+            return memory, False, False
         guess = np.linalg.inv(T_C0_pred) @ memory.T_C0_Cref
         result, by_depth = self._align(memory.reference, frame, guess)
         tracked = result.valid
@@ -414,8 +498,8 @@ class RgbdOdometry(LeafSystem):
         if tracked or self._usable_as_reference(frame):
             # a frame without depth or texture is no reference: keep aligning to the last one
             return replace(memory, T_C0_Ck=T_C0_Ck, reference=frame, T_C0_Cref=T_C0_Ck,
-                           t_reference=t), tracked
-        return replace(memory, T_C0_Ck=T_C0_Ck), tracked
+                           t_reference=t), tracked, by_depth
+        return replace(memory, T_C0_Ck=T_C0_Ck), tracked, by_depth
 
     def _align(self, reference, frame, guess: np.ndarray):
         """(result, aligned by depth): T_cur_ref of ``frame`` from the photometric

@@ -61,17 +61,22 @@ def test_a_blank_view_of_a_room_is_aligned_by_its_depth():
 
 @pytest.mark.parametrize("planes", [[FLOOR], [FLOOR, FRONT_WALL]], ids=["plane", "floor_and_wall"])
 def test_a_scene_that_does_not_fix_the_motion_is_rejected(planes):
-    """A plane fixes 3 degrees of freedom, a floor and one wall 5: no valid estimate."""
+    """A plane fixes 3 degrees of freedom, a floor and one wall 5: no valid estimate
+    (here the normal matrix is singular already; the structure ratio's own test is the
+    next one)."""
     reference, current, _ = frames(planes)
     result = estimate_motion_depth(reference, current, DENSE, DEPTH, np.eye(4))
     assert not result.valid and result.reason == "no structure"
     assert np.all(np.isinf(np.diag(result.covariance)))
 
 
-def test_implausible_motion_and_missing_depth_are_failures():
-    reference, current, _ = frames([FLOOR, FRONT_WALL, LEFT_WALL], motion=(0.0, 0.3))  # 0.3 m in a frame
-    result = estimate_motion_depth(reference, current, DENSE, DEPTH, np.eye(4))
-    assert not result.valid
+def test_implausible_motion_weak_structure_and_missing_depth_are_failures():
+    reference, current, _ = frames([FLOOR, FRONT_WALL, LEFT_WALL])  # 0.03 m and 1.1 deg
+    tight = DenseOdometryParams(max_translation_m=0.01)
+    assert estimate_motion_depth(reference, current, tight, DEPTH, np.eye(4)).reason == "implausible motion"
+    # the room fixes every direction, but not to a ratio of 0.5: the structure test says so
+    strict = DepthAlignmentParams(min_structure=0.5)
+    assert estimate_motion_depth(reference, current, DENSE, strict, np.eye(4)).reason == "no structure"
     no_depth = prepare_frame(BLANK, None, K, DENSE)
     assert estimate_motion_depth(reference, no_depth, DENSE, DEPTH, np.eye(4)).reason == "too few valid pixels"
     assert not depth_usable(no_depth, DENSE, DEPTH)

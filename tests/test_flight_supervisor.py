@@ -299,7 +299,37 @@ def test_a_failsafe_landing_gives_the_vehicle_back_when_the_estimate_returns():
         assert rig.step(0.2)[0] == FlightMode.FAILSAFE_LANDING
     rig.sigma_v = 0.015
     assert rig.step_until(FlightMode.FLYING, 0.2) == 100  # resume_after_s
+    # the failsafe descended 0.2 m/s for 300 steps of 3 ms: climb back 0.18 m, at the
+    # take-off's speed law (1/s times what remains), on top of the operator's x, y
+    np.testing.assert_allclose(rig.outputs()[1], [V_CMD[0], V_CMD[1], -0.18], atol=1e-9)
+    steps = 0
+    while rig.outputs()[1][2] < 0.0:
+        rig.step(rig.outputs()[1][2])
+        steps += 1
+    # at 1/s times what remains down to 0.05 m/s, then 0.05 m/s to within 0.02 m
+    expected_s = math.log(0.18 / 0.05) + (0.05 - 0.02) / 0.05
+    assert steps * rig.dt == pytest.approx(expected_s, rel=0.02)
     np.testing.assert_allclose(rig.outputs()[1], V_CMD)
+
+
+@pytest.mark.parametrize("resume_height", [True, False])
+def test_a_hold_resumes_without_a_climb_and_the_climb_can_be_off(resume_height):
+    """A HOLD commands no descent: back in FLYING there is nothing to climb. With
+    resume_height off, a failsafe landing's descent is not climbed back either."""
+    rig = flying_rig(landing_time_s=None, hold_timeout_s=0.3, resume_height=resume_height)
+    rig.sigma_v = 1.0
+    rig.step(0.0)
+    rig.sigma_v = 0.015
+    assert rig.step_until(FlightMode.FLYING, 0.0) == 100
+    np.testing.assert_allclose(rig.outputs()[1], V_CMD)
+    if not resume_height:
+        rig.sigma_v = 1.0
+        rig.step_until(FlightMode.FAILSAFE_LANDING, 0.0)
+        for _ in range(200):
+            rig.step(0.2)
+        rig.sigma_v = 0.015
+        rig.step_until(FlightMode.FLYING, 0.2)
+        np.testing.assert_allclose(rig.outputs()[1], V_CMD)
 
 
 def test_a_nan_estimate_holds_and_landing_time_in_hold_lands():

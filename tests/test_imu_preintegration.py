@@ -31,7 +31,13 @@ def test_the_acceleration_in_H_is_eq_13_plus_gravity(phi, theta):
 
 def test_a_level_forward_push_sums_to_a_velocity_change():
     *_, out = _run([0.5, 0.0, -9.81], [0.0, 0.0, 0.0], [0.0, 0.0], 250)  # 0.5 s
-    np.testing.assert_allclose(out, [0.0, 0.25, 0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(out, [0.0, 0.25, 0.0, 0.0, 0.0, 0.25, 0.0], atol=1e-12)
+
+
+def test_the_specific_force_in_Q_is_summed_whatever_the_attitude():
+    """S sums a_m's x and y in Q (the drag the odometry reads), not rotated into H."""
+    *_, out = _run([0.3, -0.2, -9.7], [0.0, 0.0, 0.5], [0.2, -0.1], 500)  # 1 s, tilted, turning
+    np.testing.assert_allclose(out[5:7], [0.3, -0.2], atol=1e-12)
 
 
 def test_a_turn_is_summed_in_the_frame_of_the_start():
@@ -52,6 +58,7 @@ def test_non_finite_samples_are_skipped_and_counted(bad):
     inputs[bad] = [math.nan] * len(inputs[bad])
     *_, out = _run(inputs["a_m"], inputs["omega_hat"], inputs["phi_theta_hat"], 5, system, context)
     np.testing.assert_array_equal(out[:4], before[:4])
+    np.testing.assert_array_equal(out[5:7], before[5:7])
     assert out[4] == 5.0
 
 

@@ -15,20 +15,30 @@ def _blas_threads() -> list[int]:
 
 
 def test_opencv_and_blas_limited_inside_and_restored_after():
-    before_cv, before_blas = cv2.getNumThreads(), _blas_threads()
-    with library_threads(1):
-        assert cv2.getNumThreads() == 1
-        assert all(n == 1 for n in _blas_threads())
-    assert cv2.getNumThreads() == before_cv
-    assert _blas_threads() == before_blas
+    before_cv = cv2.getNumThreads()
+    cv2.setNumThreads(3)  # a known count to come back to
+    try:
+        before_blas = _blas_threads()
+        assert before_blas, "numpy's BLAS thread pool not found"
+        with library_threads(1):
+            assert cv2.getNumThreads() == 1
+            assert all(n == 1 for n in _blas_threads())
+        assert cv2.getNumThreads() == 3
+        assert _blas_threads() == before_blas
+    finally:
+        cv2.setNumThreads(before_cv)
 
 
 def test_restored_when_the_block_raises():
     before = cv2.getNumThreads()
-    with pytest.raises(RuntimeError):
-        with library_threads(1):
-            raise RuntimeError("run failed")
-    assert cv2.getNumThreads() == before
+    cv2.setNumThreads(3)
+    try:
+        with pytest.raises(RuntimeError):
+            with library_threads(1):
+                raise RuntimeError("run failed")
+        assert cv2.getNumThreads() == 3
+    finally:
+        cv2.setNumThreads(before)
 
 
 def test_none_leaves_the_libraries_alone():
@@ -46,7 +56,8 @@ def test_zero_threads_is_an_error():
 
 
 def test_renderer_threads_count_extra_threads_and_respect_the_user(monkeypatch):
-    monkeypatch.delenv(MESA_THREADS_VARIABLE, raising=False)
+    monkeypatch.setenv(MESA_THREADS_VARIABLE, "unset below")  # recorded: restored after the test
+    monkeypatch.delenv(MESA_THREADS_VARIABLE)
     limit_renderer_threads(None)
     assert MESA_THREADS_VARIABLE not in os.environ
     limit_renderer_threads(1)  # llvmpipe: 0 extra threads, render in the calling thread

@@ -3,6 +3,7 @@ a textured plane: a known camera translation becomes the right ^H v_hat_Q (lever
 and attitude included), and bad frames are flagged, counted and never NaN."""
 
 import copy
+import math
 
 import cv2
 import numpy as np
@@ -45,19 +46,19 @@ class Rig:
     """One RgbdOdometry, fed by its IMU preintegration, stepped frame by frame with fixed
     inputs."""
 
-    def __init__(self, R_QC=np.eye(3), p_QC=np.zeros(3), gyro_initial_guess=True, **health):
+    def __init__(self, R_QC=np.eye(3), p_QC=np.zeros(3), gyro_initial_guess=True, drag=None, **health):
         # these small images are tracked down to full resolution
         params = RgbdOdometryParams(dense=DenseOdometryParams(finest_level=0),
                                     gyro_initial_guess=gyro_initial_guess, **health)
         builder = DiagramBuilder()
-        self.system = builder.AddSystem(RgbdOdometry(params, K, W, H, 1 / FPS, 0.0, R_QC, p_QC, IMU_DT))
+        self.system = builder.AddSystem(RgbdOdometry(params, K, W, H, 1 / FPS, 0.0, R_QC, p_QC, IMU_DT, drag))
         imu = builder.AddSystem(ImuPreintegration(IMU_DT))
         builder.Connect(imu.get_output_port(), self.system.GetInputPort("imu_integral"))
         for name in ("omega_hat", "phi_theta_hat"):
             builder.ExportInput(imu.GetInputPort(name), name)
             builder.ConnectInput(name, self.system.GetInputPort(name))
         builder.ExportInput(imu.GetInputPort("a_m"), "a_m")
-        for name in ("color_image", "depth_image"):
+        for name in ("color_image", "depth_image", "floor_point"):
             builder.ExportInput(self.system.GetInputPort(name), name)
         self.diagram = builder.Build()
         self.simulator = Simulator(self.diagram)
@@ -216,6 +217,52 @@ def test_the_yaw_rate_bias_is_not_learnt_when_off():
     rig.inputs(omega=[0.0, 0.0, 0.03], phi_theta=[0.0, 0.0])
     out = _fly_right(rig, SPEED, 30)
     assert out["psi_dot_bias_hat"][0] == 0.0
+
+
+@pytest.mark.parametrize("aided", [True, False])
+def test_drag_aiding_bounds_the_drift_of_a_blank_view(aided):
+    """Flying at 0.4 m/s along x_Q (= x_C here): the accelerometer reads the drag
+    -(k/m) 0.4 in x and the tilt that balances it. For 3 s the view is blank and the
+    tilt estimate is 1 deg off, so the IMU alone sees a 0.17 m/s^2 deceleration that is
+    not there: it drifts by 0.5 m/s; the drag keeps the estimate within r tau of the truth."""
+    k_over_m = 0.25
+    a_m = (-k_over_m * SPEED, 0.0, -9.81)
+    balance = -math.atan2(k_over_m * SPEED, 9.81)  # theta with a_H = 0
+    rig = Rig(drag=k_over_m if aided else None, **NO_BIAS_LEARNING)
+    rig.inputs(omega=np.zeros(3), phi_theta=[0.0, balance], a_m=a_m)
+    _fly_right(rig, SPEED, 60)
+    rig.inputs(omega=np.zeros(3), phi_theta=[0.0, balance + math.radians(1.0)], a_m=a_m)
+    blank = np.full((H, W), 128, np.uint8)
+    out = [rig.step(blank) for _ in range(90)][-1]
+    error = abs(out["v_hat"][0] - SPEED)
+    assert out["valid"][0] == 0.0
+    if aided:
+        assert error < 0.2  # the complementary filter's lag r tau = 0.17 m/s
+    else:
+        assert error > 0.4  # 0.17 m/s^2 for 3 s
+
+
+@pytest.mark.parametrize("aided", [True, False])
+def test_floor_aiding_holds_the_vertical_velocity_of_a_blank_view(aided):
+    """Hovering at a constant height, the view goes blank and the accelerometer's z reads
+    0.1 m/s^2 too much: the IMU alone drifts down at 0.1 m/s^2; the floor's depth, which
+    stays 1.0 m, keeps v_z near 0. A jump of the floor's depth (a desk below) only
+    re-references it."""
+    rig = Rig(floor_aiding_rad_per_s=1.5 if aided else None, **NO_BIAS_LEARNING)
+    for _ in range(20):
+        rig.step(_frame(0.0))
+    rig.diagram.GetInputPort("floor_point").FixValue(rig.root, [0.0, 0.0, 1.0, 1.0])
+    rig.inputs(omega=np.zeros(3), phi_theta=np.zeros(2), a_m=(0.0, 0.0, -9.81 + 0.1))
+    blank = np.full((H, W), 128, np.uint8)
+    out = [rig.step(blank) for _ in range(90)][-1]
+    if aided:
+        assert abs(out["v_hat"][2]) < 0.04  # the bias is being learnt: 0.026 after 3 s
+    else:
+        assert out["v_hat"][2] == pytest.approx(0.3, abs=0.02)
+    before = out["v_hat"][2]
+    rig.diagram.GetInputPort("floor_point").FixValue(rig.root, [0.0, 0.0, 0.4, 1.0])  # 0.6 m nearer
+    out = rig.step(blank)
+    assert abs(out["v_hat"][2] - before) < 0.01  # no kick from the jump
 
 
 def _room_depth(x_C: float) -> np.ndarray:

@@ -101,6 +101,10 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     if camera is not None and config.obstacles.enabled:
         v_command = add_obstacle_avoidance(w, camera.depth_image, camera.K, vehicle, attitude,
                                            v_hat, v_command)
+    if "floor_below" in w.systems and config.velocity_source.kind == "odometry":
+        # the floor's depth below aids the vertical velocity of failed frames
+        builder.Connect(w.systems["floor_below"].GetOutputPort("floor_point"),
+                        w.systems["velocity_source"].GetInputPort("floor_point"))
     if camera is not None and config.visual_feedback.enabled:
         map_cells = (w.systems["obstacle_map"].GetOutputPort("cell_nearest")
                      if "obstacle_map" in w.systems else None)
@@ -225,9 +229,10 @@ def _add_odometry(w: Wiring, camera: _Camera, vehicle: Vehicle, attitude, a_m: O
     the IMU preintegrated at its rate for the propagation between frames."""
     rgbd, imu_period = w.config.camera.rgbd, w.config.imu.period_s
     preintegration = w.add("imu_preintegration", ImuPreintegration(imu_period))
+    drag = w.config.vehicle.k_drag / vehicle.nominal.mass_kg  # the nominal k_drag / m (ref. [18])
     odometry = w.add("velocity_source", RgbdOdometry(
         w.config.velocity_source.odometry, camera.K, rgbd.width, rgbd.height, 1.0 / rgbd.fps,
-        imu_period, vehicle.R_QC, vehicle.p_QC, imu_period))
+        imu_period, vehicle.R_QC, vehicle.p_QC, imu_period, drag if drag > 0 else None))
     w.builder.Connect(a_m, preintegration.GetInputPort("a_m"))
     for name, source in (("omega_hat", "omega_hat"), ("phi_theta_hat", "phi_theta")):
         source = attitude.GetOutputPort(source)
@@ -243,6 +248,6 @@ def _add_odometry(w: Wiring, camera: _Camera, vehicle: Vehicle, attitude, a_m: O
     w.log("odometry_failures", odometry.GetOutputPort("odometry_failures"), ["count"], "1")
     w.log("odometry_time_since_frame", odometry.GetOutputPort("time_since_frame"), ["time_since_frame"], "s")
     w.log("accel_bias_hat", odometry.GetOutputPort("accel_bias_hat"), _xyz("b_hat"), "m/s^2 (H)")
-    w.log("imu_integral", preintegration.get_output_port(), ["psi", "V_x", "V_y", "V_z", "skipped"],
-          "rad, m/s (H_0), 1")
+    w.log("imu_integral", preintegration.get_output_port(),
+          ["psi", "V_x", "V_y", "V_z", "skipped", "S_x", "S_y"], "rad, m/s (H_0), 1, m/s (Q)")
     return VelocitySource(odometry.GetOutputPort("v_hat"), odometry.GetOutputPort("sigma_v"))

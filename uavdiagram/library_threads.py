@@ -26,8 +26,9 @@ MESA_THREADS_VARIABLE = "LP_NUM_THREADS"
 
 def limit_renderer_threads(threads: int | None) -> None:
     """Asks llvmpipe to rasterise on ``threads`` worker threads (1: in the calling
-    thread; None: Mesa's default). A value the user set in the environment wins, and a
-    process whose renderer already started keeps its count (Mesa reads it once)."""
+    thread; None: Mesa's default). A value already in the environment wins (the user's,
+    or the one an earlier run of this process set): Mesa reads it once, when the
+    process's first renderer starts, so a later run could not change it anyway."""
     if threads is None:
         return
     if MESA_THREADS_VARIABLE in os.environ:
