@@ -95,11 +95,12 @@ def back_project(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack([depth * x[None, :], depth * y[:, None], depth])
 
 
-def surface_normals(depth: np.ndarray, K: np.ndarray, params: DepthAlignmentParams) -> np.ndarray:
-    """(3, h, w) float32 unit normals facing the camera, from the cross product of the
-    central differences of the back-projected points; NaN on the border, at depth edges
-    (a neighbour differing by more than ``max_depth_step`` z) and at grazing incidence."""
-    P = back_project(depth, K)
+def surface_normals(P: np.ndarray, params: DepthAlignmentParams) -> np.ndarray:
+    """(3, h, w) float32 unit normals facing the camera of the back-projected points P
+    (:func:`back_project`), from the cross product of their central differences; NaN on
+    the border, at depth edges (a neighbour differing by more than ``max_depth_step`` z)
+    and at grazing incidence."""
+    depth = P[2]
     h, w = depth.shape
     normals = np.full((3, h, w), np.nan, np.float32)
     tx = P[:, 1:-1, 2:] - P[:, 1:-1, :-2]
@@ -120,11 +121,12 @@ def surface_normals(depth: np.ndarray, K: np.ndarray, params: DepthAlignmentPara
 
 def depth_reference(level: FrameLevel, params: DepthAlignmentParams) -> DepthReference:
     """The reference data of ``level``: an even subsample of its pixels with a normal."""
-    normals = surface_normals(level.depth, level.K, params)
+    P = back_project(level.depth, level.K)
+    normals = surface_normals(P, params)
     flat = np.flatnonzero(np.isfinite(normals[0]).ravel())
     if flat.size > params.max_points_per_level:
         flat = flat[np.linspace(0, flat.size - 1, params.max_points_per_level).astype(int)]
-    X = back_project(level.depth, level.K).reshape(3, -1)[:, flat]
+    X = P.reshape(3, -1)[:, flat]
     n = normals.reshape(3, -1)[:, flat]
     points_h = np.vstack([X, np.ones((1, flat.size), np.float32)])
     jacobian = -np.vstack([np.cross(X, n, axis=0), n]).astype(np.float32)

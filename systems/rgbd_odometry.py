@@ -308,17 +308,18 @@ class RgbdOdometry(LeafSystem):
         memory = context.get_abstract_state(int(self._memory)).get_value().value
         estimate = state.get_mutable_discrete_state(int(self._estimate)).get_mutable_value()
         integral = self._imu.Eval(context).copy()
-        phi, theta = self._imu_estimates(context)[1:]
-        next_memory = replace(self._next_memory(context, memory, estimate, integral), imu_last=integral,
-                              tilt_last=(phi, theta))
+        imu = self._imu_estimates(context)
+        next_memory = replace(self._next_memory(context, memory, estimate, integral, imu),
+                              imu_last=integral, tilt_last=imu[1:])
         state.get_mutable_abstract_state(int(self._memory)).set_value(SharedValue(next_memory))
 
     def _next_memory(self, context, memory: _OdometryMemory, estimate: np.ndarray,
-                     integral: np.ndarray) -> _OdometryMemory:
+                     integral: np.ndarray, imu: tuple) -> _OdometryMemory:
         """The memory after this frame, a new object (``memory`` is left unchanged);
-        ``estimate``, the discrete state vector, is updated in place."""
+        ``estimate``, the discrete state vector, is updated in place; ``imu``: this
+        frame's (omega_hat, phi_hat, theta_hat)."""
         t = context.get_time()
-        omega, phi, theta = self._imu_estimates(context)
+        omega, phi, theta = imu
         frame = self._frame(context)
         if memory.reference is None:
             return memory if frame is None else replace(
@@ -366,9 +367,8 @@ class RgbdOdometry(LeafSystem):
             estimate[_V] = v_H
             estimate[_FLOOR], estimate[_FLOOR_BIAS] = np.nan, 0.0
         else:
-            v_H_aided = v_H_from_v_Q(self._drag_aided(v_Q_from_v_H(v_imu, phi, theta), memory.imu_last,
-                                                      integral, dt, estimate), phi, theta)
-            v_H_aided[2] = self._floor_aided_v_z(v_H_aided[2], dt, estimate, self._floor_depth(context))
+            v_H_aided = self._aided_velocity(context, v_imu, memory.imu_last, integral, dt, phi, theta,
+                                             estimate)
             memory = replace(memory, accepted_in_a_row=0, recovering=True,
                              v_C=v_C_from_v_Q(v_Q_from_v_H(v_H_aided, phi, theta), omega,
                                               self._R_QC, self._p_QC))  # eq. 11
@@ -417,6 +417,15 @@ class RgbdOdometry(LeafSystem):
         p = self.params
         estimate[_BIAS] = np.clip(estimate[_BIAS] - innovation / p.bias_time_constant_s,
                                   -p.max_bias_mps2, p.max_bias_mps2)
+
+    def _aided_velocity(self, context, v_imu: np.ndarray, last, integral, dt: float, phi: float,
+                        theta: float, estimate: np.ndarray) -> np.ndarray:
+        """^H v of a failed frame: the IMU-propagated one, x and y of Q pulled by the drag,
+        then v_z corrected by the floor's depth (module docstring)."""
+        v_H = v_H_from_v_Q(self._drag_aided(v_Q_from_v_H(v_imu, phi, theta), last, integral, dt, estimate),
+                           phi, theta)
+        v_H[2] = self._floor_aided_v_z(v_H[2], dt, estimate, self._floor_depth(context))
+        return v_H
 
     def _floor_depth(self, context) -> float:
         """d of the ``floor_point`` input [m]; NaN when unconnected or not valid."""

@@ -88,11 +88,11 @@ def test_normals_by_hand():
     the border and a depth edge have none."""
     depth = np.full((20, 30), 2.0, np.float32)
     depth[:, 15:] = 3.0  # a step of 1 m between columns 14 and 15
-    n = surface_normals(depth, K, DEPTH)
+    P = back_project(depth, K)
+    n = surface_normals(P, DEPTH)
     assert np.all(np.isnan(n[:, 0, :])) and np.all(np.isnan(n[:, :, 0]))
     np.testing.assert_allclose(n[:, 5, 5], [0.0, 0.0, -1.0], atol=1e-6)
     assert np.all(np.isnan(n[:, 5, 14])) and np.all(np.isnan(n[:, 5, 15]))
-    P = back_project(depth, K)
     np.testing.assert_allclose(P[:, 0, 0], [2.0 * (0 - K[0, 2]) / F, 2.0 * (0 - K[1, 2]) / F, 2.0], rtol=1e-6)
 
 
