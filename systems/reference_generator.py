@@ -240,6 +240,21 @@ def phase_from_time_shift(shift_s: float, omega: float) -> float:
     return -omega * shift_s
 
 
+def pan_scanning_terms(params: ReferenceGeneratorParams, t, gate=1.0, fn=math) -> tuple:
+    """(psi_dot_s, psi_bar_s, psi_bar_s_dot) at time t (eqs. 4-5, eq. 5 with the sign of
+    the module docstring), times ``gate`` (1 while flying, 0 while the vehicle cannot
+    pan, e.g. on the ground; in between during the supervisor's fade-in). All zero when
+    ``params.pan_scanning`` is off. ``fn``: the maths of t's scalar type."""
+    p = params
+    if not p.pan_scanning or gate == 0:
+        return 0.0 * t, 0.0 * t, 0.0 * t
+    phase = p.omega * t + p.phi_omega
+    psi_dot_s = gate * p.A * fn.sin(p.omega * t)                        # (4)
+    psi_bar_s = -gate * p.A_prime * (p.A / p.omega) * fn.cos(phase)     # (5), see docstring
+    psi_bar_s_dot = gate * p.A_prime * p.A * fn.sin(phase)              # d/dt of (5)
+    return psi_dot_s, psi_bar_s, psi_bar_s_dot
+
+
 # -- the system --------------------------------------------------------------------------
 
 @TemplateSystem.define("ReferenceGenerator_")
@@ -332,18 +347,8 @@ def ReferenceGenerator_(T):
         # -- the equations -----------------------------------------------------------------
 
         def pan_scanning(self, t, gate=1.0):
-            """(psi_dot_s, psi_bar_s, psi_bar_s_dot) at time t (eqs. 4-5, corrected sign),
-            times ``gate`` (the optional ``pan_gate`` input: 1 while flying, 0 while the
-            vehicle cannot pan, e.g. on the ground)."""
-            p = self.params
-            if not p.pan_scanning or gate == 0:
-                return 0.0 * t, 0.0 * t, 0.0 * t
-            fn = self._math
-            phase = p.omega * t + p.phi_omega
-            psi_dot_s = gate * p.A * fn.sin(p.omega * t)                        # (4)
-            psi_bar_s = -gate * p.A_prime * (p.A / p.omega) * fn.cos(phase)     # (5), see docstring
-            psi_bar_s_dot = gate * p.A_prime * p.A * fn.sin(phase)              # d/dt of (5)
-            return psi_dot_s, psi_bar_s, psi_bar_s_dot
+            """(psi_dot_s, psi_bar_s, psi_bar_s_dot) at time t: :func:`pan_scanning_terms`."""
+            return pan_scanning_terms(self.params, t, gate, self._math)
 
         def pan(self, t, gate=1.0) -> list:
             """[alpha, psi_bar_s, psi_dot_s, psi_bar_s_dot] at time t: eqs. 4-5 and eq. 6."""

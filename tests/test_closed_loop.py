@@ -32,9 +32,19 @@ def hover():
     return _fly("duration_s=15", "operator.script=[{t: 0, v: [0, 0, 0]}]")
 
 
+STEP = "operator.script=[{t: 0, v: [0, 0, 0]}, {t: 5, v: [0.5, 0, 0]}]"
+
+
 @pytest.fixture(scope="module")
 def step():
-    return _fly("duration_s=13", "operator.script=[{t: 0, v: [0, 0, 0]}, {t: 5, v: [0.5, 0, 0]}]")
+    """The tracker's step response: pan-scanning off, so that H does not swing."""
+    return _fly("duration_s=13", STEP, "reference.generator.pan_scanning=false")
+
+
+@pytest.fixture(scope="module")
+def panning_step():
+    """The same step with the default pan-scanning (eqs. 4-6, 8 for a scripted operator)."""
+    return _fly("duration_s=13", STEP)
 
 
 def test_hover_holds_altitude_and_position(hover):
@@ -61,6 +71,26 @@ def test_velocity_step_is_tracked(step):
     steady = v[t > 10.0, 0]
     assert np.all(np.abs(steady - 0.5) < 0.05), f"steady error up to {np.abs(steady - 0.5).max():.3f}"
     assert np.all(np.abs(v[t > 10.0, 1:]) < 0.05)  # no cross-coupling into y or z
+
+
+def test_scripted_operator_pans_and_keeps_its_direction_of_motion(panning_step):
+    """With the pan on, the yaw swings +-A'_omega A / omega about its centre, while the
+    scripted velocity (in the frame of the centre) keeps the world direction of motion:
+    the swing is removed from the command (eq. 6 as a rotation). Uncorrected, the
+    heading of the motion would swing with the nose (2 x swing peak to peak); what is
+    left is the velocity loop's lag behind the rotating command (about 10 deg)."""
+    config = panning_step.config.reference.generator
+    t, euler = _window(panning_step.signals["true_euler"], 10.0, 13.0)
+    yaw = np.unwrap(euler[:, 2])
+    swing = 0.5 * (yaw.max() - yaw.min())
+    assert 0.6 * config.A / config.omega < swing < 1.3 * config.A / config.omega, f"swing {swing:.3f} rad"
+    t, p = _window(panning_step.signals["true_position"], 10.0, 13.0)
+    v_W = np.diff(p[:, :2], axis=0) / np.diff(t)[:, None]
+    heading = np.degrees(np.arctan2(v_W[:, 1], v_W[:, 0]))
+    speed = np.linalg.norm(v_W, axis=1)
+    assert np.all(np.abs(speed - 0.5) < 0.06), f"speed {speed.min():.3f}..{speed.max():.3f} m/s"
+    assert np.ptp(heading) < 0.35 * np.degrees(2 * swing), (
+        f"heading of the motion swings {np.ptp(heading):.1f} deg, the nose {np.degrees(2 * swing):.1f}")
 
 
 def test_attitude_estimate_during_manoeuvre(step):

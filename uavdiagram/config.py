@@ -108,7 +108,10 @@ class OperatorConfig:
 
 @dataclass
 class ReferenceConfig:
-    """Reference generation for the haptic operator (Sec. III, eqs. 2-8)."""
+    """Reference generation (Sec. III, eqs. 2-8): the haptic operator's reference
+    generator, and the pan-scanning (eqs. 4-6, 8) of every operator: with
+    ``generator.pan_scanning`` on, a scripted operator's velocity is in the frame of the
+    oscillation's centre and its yaw rate adds to the pan (systems/command_pan_scanning.py)."""
 
     generator: ReferenceGeneratorParams = field(default_factory=ReferenceGeneratorParams)
     pan_factors: str = "auto"

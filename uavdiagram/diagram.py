@@ -27,6 +27,7 @@ from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.sensors import RgbdSensor
 
+from systems.command_pan_scanning import CommandPanScanning
 from systems.depth_noise import DepthNoiseModel
 from systems.flight_supervisor import FlightSupervisor, SupervisorParams
 from systems.imu_preintegration import ImuPreintegration
@@ -36,7 +37,7 @@ from systems.velocity_script import VelocityScript
 from uavdiagram.config import ScenarioConfig
 from uavdiagram.flight_core import (VelocitySource, add_ideal_velocity_source, add_onboard_estimation,
                                     add_tracker)
-from uavdiagram.haptic_operator import add_haptic_operator
+from uavdiagram.haptic_operator import add_haptic_operator, reference_params
 from uavdiagram.live_map import LiveMapParticles
 from uavdiagram.obstacles import add_obstacle_avoidance
 from uavdiagram.rendering import add_render_engine
@@ -204,9 +205,9 @@ def _add_velocity_source(w: Wiring, camera: _Camera, vehicle: Vehicle, onboard) 
 
 def supervisor_params(config: ScenarioConfig) -> SupervisorParams:
     """The supervisor's parameters, ``pan_ramp_s`` None resolved to one pan period
-    2 pi / omega when the haptic operator pans (a step otherwise)."""
+    2 pi / omega when the vehicle pans (any operator; a step otherwise)."""
     params, generator = config.supervisor, config.reference.generator
-    if params.pan_ramp_s is None and config.operator.kind == "haptic" and generator.pan_scanning:
+    if params.pan_ramp_s is None and generator.pan_scanning:
         return dataclasses.replace(params, pan_ramp_s=2 * np.pi / generator.omega)
     return params
 
@@ -221,7 +222,15 @@ def _add_operator(w: Wiring, vehicle: Vehicle, onboard, v_hat: OutputPort, super
         w.builder.Connect(supervisor.GetOutputPort("failsafe"), operator.feedback.GetInputPort("failsafe"))
         return operator.v_command, operator.psi_dot_command, operator.psi_dot_d
     script = w.add("operator", VelocityScript(w.config.operator.script))
-    return script.GetOutputPort("v_d"), script.GetOutputPort("psi_dot_d"), script.GetOutputPort("psi_dot_d")
+    v_d, psi_dot_d = script.GetOutputPort("v_d"), script.GetOutputPort("psi_dot_d")
+    if not w.config.reference.generator.pan_scanning:
+        return v_d, psi_dot_d, psi_dot_d
+    # the pan of eqs. 4-6, 8 is onboard: a scripted operator gets it too
+    pan = w.add("pan_scanning", CommandPanScanning(reference_params(w.config, vehicle.R_QC)))
+    w.builder.Connect(v_d, pan.GetInputPort("v_d"))
+    w.builder.Connect(psi_dot_d, pan.GetInputPort("psi_dot_d"))
+    w.builder.Connect(supervisor.GetOutputPort("pan_gate"), pan.GetInputPort("pan_gate"))
+    return pan.GetOutputPort("v_d_H"), pan.GetOutputPort("psi_dot_r"), psi_dot_d
 
 
 def _add_odometry(w: Wiring, camera: _Camera, vehicle: Vehicle, attitude, a_m: OutputPort) -> VelocitySource:

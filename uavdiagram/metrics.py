@@ -98,8 +98,7 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
     (psi_dot_d != 0): there the centred mean is not the centre of the oscillation (a
     ramp's corner moves it by up to psi_dot_d T / 8, 18 deg at 0.4 rad/s)."""
     generator = config.reference.generator
-    if not (config.operator.kind == "haptic" and generator.pan_scanning and "psi_hat_s" in signals
-            and flying.any()):
+    if not (generator.pan_scanning and "psi_hat_s" in signals and flying.any()):
         return {}
     omega = generator.omega
     omega_hat = signals["pan_omega_hat"].at(t)[:, 0]
