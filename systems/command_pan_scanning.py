@@ -43,14 +43,8 @@ import numpy as np
 
 from pydrake.systems.framework import LeafSystem
 
+from systems.frames import rotate_z
 from systems.reference_generator import ReferenceGeneratorParams, pan_scanning_terms
-
-
-def rotate_command(v_d, psi_bar_s: float) -> np.ndarray:
-    """R_z(-psi_bar_s) v_d: a velocity of the oscillation's centre frame C in H (NED,
-    psi > 0 turns the nose right)."""
-    c, s = math.cos(psi_bar_s), math.sin(psi_bar_s)
-    return np.array([c * v_d[0] + s * v_d[1], -s * v_d[0] + c * v_d[1], v_d[2]])
 
 
 class CommandPanScanning(LeafSystem):
@@ -82,7 +76,7 @@ class CommandPanScanning(LeafSystem):
         v_d = self._v_d.Eval(context)
         if not np.all(np.isfinite(v_d)):
             v_d = np.zeros(3)
-        output.SetFromVector(rotate_command(v_d, self.pan(context)[1]))
+        output.SetFromVector(rotate_z(v_d, -self.pan(context)[1]))  # (6)
 
     def _calc_psi_dot_r(self, context, output):
         psi_dot_d = self._psi_dot_d.Eval(context)[0]

@@ -105,6 +105,25 @@ the points pointing the same way,
 * |v_sum| <= (number of mutually orthogonal groups) c_max, and the total clamp v_max
   bounds v_o, hence v_r = v_d + v_o, whatever the input.
 
+"No data, no go" (A5)
+--------------------
+The points are what was seen; a direction never seen holds no point and would count
+as free. With the free-space evidence (``systems/free_space.py``: F, how far each
+horizontal direction was proved free, 0 where unknown) the operator's horizontal
+command is first capped along its own direction at
+
+    s_max = max(v_nd, k (F - d_safe))                                          (A5)
+
+(:func:`no_data_limit`): the end of the known free space is treated as an obstacle
+by the barrier (A1), so the vehicle decelerates towards the unknown as towards a wall,
+and moves into it at most at v_nd (``no_data_speed_mps``, 0 by default: PX4's
+``CP_GO_NO_DATA`` off, "if you have no rear-sensor data, you will not be able to fly
+backwards"). (A1)-(A4) then act on the capped command, so their push-back from a
+seen obstacle is never held by the cap (measured in the hall before this order: held
+against a wall, the retreat, pointing into unseen space, was capped, and the vehicle
+crept from 0.44 to 0.39 m). The cap is part of v_o, so the haptic cue (eqs. 15-18)
+renders it like any other v_o: pushing into the unknown is felt as resistance.
+
 Smoothness: (A1)-(A4) are continuous with bounded slope (Lipschitz) in the points and
 in v_d (max/min/clip of Lipschitz terms; the weight term c_j^{q+1} / (c_j^q + ...) is
 Lipschitz for q >= 1 and vanishes continuously as c_j -> 0; f fades the constraint out
@@ -174,8 +193,9 @@ delay margin. Differences: here the excess along each obstacle direction is remo
 (sideways motion kept, no guidance needed), the limit is linear in d - d_safe (a
 barrier, so the vehicle decelerates with the reference) rather than a braking curve
 with an explicit delay term, there is push-back inside d_safe (the paper's repulsion),
-it works in 3-D on points rather than a horizontal histogram, and points without data
-do not block (the paper's operator is in charge).
+it works in 3-D on points rather than a horizontal histogram; directions without data
+block by default as in PX4 (A5), from a memory of free space rather than the current
+scan alone.
 
 The system is a ``TemplateSystem`` written with numpy operations that also run on
 AutoDiffXd object arrays, so Drake's ``Linearize`` applies (masks and branches are
@@ -255,6 +275,12 @@ class ObstacleAvoidanceParams:
     """Width w_b of the band's fade (A0) [m]: the vertical offset is restored smoothly
     from b to b + w_b, beyond which the distance is the plain 3-D one (0.5 m with the
     diagram's defaults: the vehicle can still fly 0.5 m over a table or the floor)."""
+    no_data_speed_mps: float = 0.0
+    """"No data, no go" (A5): the largest horizontal speed into a direction whose free
+    distance is unknown [m/s]. 0 (default) as PX4's ``CP_GO_NO_DATA`` off: no motion
+    into the unknown; a creep speed > 0 lets the vehicle feel its way, but a push held
+    towards something never seen then ends on it. Only with the ``free_distance``
+    input connected."""
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
@@ -262,7 +288,7 @@ class ObstacleAvoidanceParams:
             "period_s", "d_safe_m", "gain_per_s", "range_m", "fade_width_m",
             "max_retreat_speed_mps", "max_point_correction_mps", "max_speed_mps",
             "direction_exponent", "weight_exponent", "vertical_band_m",
-            "vertical_band_fade_m"))
+            "vertical_band_fade_m", "no_data_speed_mps"))
         if self.period_s < 0:
             raise ValueError("obstacle_avoidance.period_s must be >= 0 (0: direct "
                              f"feedthrough), got {self.period_s}")
@@ -279,7 +305,7 @@ class ObstacleAvoidanceParams:
         if not 0 <= self.fade_width_m < self.range_m - self.d_safe_m:
             raise ValueError("obstacle_avoidance.fade_width_m must lie in "
                              f"[0, range_m - d_safe_m), got {self.fade_width_m}")
-        for name in ("vertical_band_m", "vertical_band_fade_m"):
+        for name in ("vertical_band_m", "vertical_band_fade_m", "no_data_speed_mps"):
             if getattr(self, name) < 0:
                 raise ValueError(f"obstacle_avoidance.{name} must be >= 0, "
                                  f"got {getattr(self, name)}")
@@ -379,6 +405,42 @@ def avoidance_velocity(points, v_d, params: ObstacleAvoidanceParams):
     return -v_sum, d_closest
 
 
+def free_distance_along(free_distance, azimuth: float) -> float:
+    """F at horizontal ``azimuth`` [rad, H]: linear between the centres of the bins of
+    ``free_distance`` (bin j centred at -pi + (j + 1/2) 2 pi / n; circular)."""
+    n = len(free_distance)
+    x = (azimuth + math.pi) / (2 * math.pi) * n - 0.5
+    j = math.floor(x)
+    f = x - j
+    return (1.0 - f) * float(free_distance[j % n]) + f * float(free_distance[(j + 1) % n])
+
+
+def no_data_limit(v, free_distance, params: ObstacleAvoidanceParams):
+    """(A5), "no data, no go": the correction to the horizontal part of the operator's
+    ``v`` (v_d, before (A1)-(A4), which then act on the capped command: their push-back
+    from a seen obstacle is never held by it) that caps its speed s along its own
+    direction at
+
+        s_max = max(no_data_speed, k (F - d_safe)),
+
+    F the free distance known in that direction (:func:`free_distance_along`; 0 where
+    nothing was seen): the barrier (A1) with the end of the known free space as the
+    obstacle, so the vehicle decelerates towards the unknown as towards a wall and then
+    creeps into it. Returns (correction (3,), 1.0 while the cap acts else 0.0); the
+    correction is zero in z and zero when v already fits."""
+    v = np.asarray(v)
+    s2 = v[0] * v[0] + v[1] * v[1]
+    s = math.sqrt(float(_values(s2)))
+    if s <= params.no_data_speed_mps:
+        return 0.0 * v, 0.0
+    F = free_distance_along(free_distance, math.atan2(float(_values(v[1])), float(_values(v[0]))))
+    s_max = max(params.no_data_speed_mps, params.gain_per_s * (F - params.d_safe_m))
+    if s <= s_max:
+        return 0.0 * v, 0.0
+    scale = s_max / np.sqrt(s2)
+    return np.array([v[0] * (scale - 1.0), v[1] * (scale - 1.0), 0.0 * v[2]]), 1.0
+
+
 @TemplateSystem.define("ObstacleAvoidance_")
 def ObstacleAvoidance_(T):
     class Impl(LeafSystem_[T]):
@@ -391,9 +453,11 @@ def ObstacleAvoidance_(T):
             input_ports:
             - obstacle_points
             - v_d
+            - free_distance
             output_ports:
             - v_o
             - closest_distance
+            - no_data_limited
 
         ``obstacle_points``: N rows (x, y, z, valid) flattened to 4N, the points in H
         relative to O_Q [m] and a flag (> 0.5: valid); invalid rows and rows with a
@@ -401,13 +465,16 @@ def ObstacleAvoidance_(T):
         [m/s] (optional: unconnected means zero; it must be v_d, not v_r, which already
         contains v_o). ``v_o``: ^H v_o, to add to v_d (eq. 7) [m/s].
         ``closest_distance``: distance from O_Q to the nearest valid point [m] (inf if
-        none), for evaluation (the measured distance of Fig. 8). Outputs from the
+        none), for evaluation (the measured distance of Fig. 8). ``free_distance``
+        (only with ``n_free_bins`` > 0): the free distance per horizontal bin of H
+        (``systems/free_space.py``); then v_d is first capped by "no data, no go" (A5),
+        v_o holds that correction too, and ``no_data_limited`` is 1 while it acts (else 0). Outputs from the
         discrete state (updated every ``period_s``, initially v_o = 0 and inf), or
         direct feedthrough if ``period_s`` is 0.
         """
 
         def _construct(self, num_points: int, params: ObstacleAvoidanceParams = None,
-                       converter=None):
+                       n_free_bins: int = 0, converter=None):
             LeafSystem_[T].__init__(self, converter)
             params = ObstacleAvoidanceParams() if params is None else params
             params.validate()
@@ -419,30 +486,44 @@ def ObstacleAvoidance_(T):
             self._points = self.DeclareVectorInputPort("obstacle_points",
                                                        ROW_SIZE * self.num_points)
             self._v_d = self.DeclareVectorInputPort("v_d", 3)
+            self.n_free_bins = int(n_free_bins)
+            self._free = (self.DeclareVectorInputPort("free_distance", self.n_free_bins)
+                          if self.n_free_bins else None)
             if params.period_s > 0:
-                self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, math.inf]))
+                self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, math.inf, 0.0]))
                 self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, 0.0, self._update)
-                tickets = {"v_o": {self.xd_ticket()}, "closest_distance": {self.xd_ticket()}}
+                tickets = dict.fromkeys(("v_o", "closest_distance", "no_data_limited"), {self.xd_ticket()})
                 calcs = {"v_o": self._from_state(slice(0, 3)),
-                         "closest_distance": self._from_state(slice(3, 4))}
+                         "closest_distance": self._from_state(slice(3, 4)),
+                         "no_data_limited": self._from_state(slice(4, 5))}
             else:
-                tickets = {"v_o": {self._points.ticket(), self._v_d.ticket()},
-                           "closest_distance": {self._points.ticket()}}
-                calcs = {"v_o": self._calc_v_o, "closest_distance": self._calc_closest}
-            for name, size in (("v_o", 3), ("closest_distance", 1)):
+                inputs = {self.all_input_ports_ticket()}
+                tickets = {"v_o": inputs, "closest_distance": {self._points.ticket()},
+                           "no_data_limited": inputs}
+                calcs = {"v_o": self._calc_v_o, "closest_distance": self._calc_closest,
+                         "no_data_limited": self._calc_limited}
+            for name, size in (("v_o", 3), ("closest_distance", 1), ("no_data_limited", 1)):
                 self.DeclareVectorOutputPort(name, size, calcs[name],
                                              prerequisites_of_calc=tickets[name])
 
         def _construct_copy(self, other, converter=None):
-            Impl._construct(self, other.num_points, other.params, converter=converter)
+            Impl._construct(self, other.num_points, other.params, other.n_free_bins,
+                            converter=converter)
 
         def _compute(self, context):
+            """(v_o with the no-data correction, closest distance, no-data flag)."""
             v_d = self._v_d.Eval(context) if self._v_d.HasValue(context) else np.zeros(3)
-            return avoidance_velocity(self._points.Eval(context), v_d, self.params)
+            correction, limited = 0.0, 0.0
+            if self._free is not None and self._free.HasValue(context) and np.isfinite(_values(v_d)).all():
+                free = np.nan_to_num(_values(self._free.Eval(context)), nan=0.0)
+                correction, limited = no_data_limit(v_d, free, self.params)      # (A5)
+                v_d = v_d + correction
+            v_o, closest = avoidance_velocity(self._points.Eval(context), v_d, self.params)
+            return v_o + correction, closest, limited
 
         def _update(self, context, discrete_state):
-            v_o, closest = self._compute(context)
-            discrete_state.set_value(np.array(list(v_o) + [closest]))
+            v_o, closest, limited = self._compute(context)
+            discrete_state.set_value(np.array(list(v_o) + [closest, limited]))
 
         @staticmethod
         def _from_state(rows):
@@ -452,6 +533,9 @@ def ObstacleAvoidance_(T):
 
         def _calc_v_o(self, context, output):
             output.SetFromVector(np.asarray(self._compute(context)[0]))
+
+        def _calc_limited(self, context, output):
+            output.SetFromVector(np.array([self._compute(context)[2]]))
 
         def _calc_closest(self, context, output):
             closest = avoidance_velocity(self._points.Eval(context), np.zeros(3), self.params)[1]

@@ -222,22 +222,48 @@ def nearest_in_cell(cells: np.ndarray, r: np.ndarray):
     return sorted_cells[first], order[first]
 
 
-def eq14_step(P: np.ndarray, v_next, v_prev, psi_dot_next, psi_dot_prev, dT,
-              n_v=0.0, n_psi=0.0, fraction=1.0, frame_consistent: bool = True) -> np.ndarray:
-    """Eq. 14 (with the trapezoid sums): P (N, 3) in H_k -> coordinates in H_{k+1}.
-
-    ``n_v`` (N, 3) or (3,), ``n_psi`` (N,) or scalar: noise samples; ``fraction`` (N,)
-    or scalar in [0, 1]: share of the step each particle undergoes (1: the whole step);
-    ``frame_consistent``: express v^{k+1} in H_k, R_z(psi_{k,k+1}) v^{k+1}, before the
-    trapezoid (False: the paper's literal mix of H_{k+1} and H_k vectors).
-    """
+def eq14_motion(v_next, v_prev, psi_dot_next, psi_dot_prev, dT, n_v=0.0, n_psi=0.0,
+                fraction=1.0, frame_consistent: bool = True):
+    """(u, psi_{k,k+1}) of eq. 14 (with the trapezoid sums): the displacement of H in H_k
+    and its yaw over the step. ``n_v`` (N, 3) or (3,), ``n_psi`` (N,) or scalar: noise
+    samples; ``fraction`` (N,) or scalar in [0, 1]: share of the step each particle
+    undergoes (1: the whole step); ``frame_consistent``: express v^{k+1} in H_k,
+    R_z(psi_{k,k+1}) v^{k+1}, before the trapezoid (False: the paper's literal mix of
+    H_{k+1} and H_k vectors)."""
     fraction = np.asarray(fraction, dtype=float)
     psi_kk1 = fraction * dT * (psi_dot_next + psi_dot_prev + n_psi) / 2.0
     v_next = np.asarray(v_next, dtype=float)
     if frame_consistent:
         v_next = rotate_z(v_next, psi_kk1)
-    u = fraction[..., None] * dT * (v_next + np.asarray(v_prev) + n_v) / 2.0
-    return rotate_z(np.asarray(P, dtype=float) - u, -psi_kk1)  # R_z(psi)^T (p - u)
+    return fraction[..., None] * dT * (v_next + np.asarray(v_prev) + n_v) / 2.0, psi_kk1
+
+
+def eq14_step(P: np.ndarray, v_next, v_prev, psi_dot_next, psi_dot_prev, dT,
+              n_v=0.0, n_psi=0.0, fraction=1.0, frame_consistent: bool = True) -> np.ndarray:
+    """Eq. 14: P (N, 3) in H_k -> coordinates in H_{k+1}, R_z(psi)^T (p - u) with
+    (u, psi) of :func:`eq14_motion` (same arguments)."""
+    u, psi_kk1 = eq14_motion(v_next, v_prev, psi_dot_next, psi_dot_prev, dT, n_v, n_psi,
+                             fraction, frame_consistent)
+    return rotate_z(np.asarray(P, dtype=float) - u, -psi_kk1)
+
+
+def eq14_velocity_samples(memory: np.ndarray, v_in, psi_dot_in):
+    """(^H v^{k+1}, ^H v^k, psi_dot^{k+1}, psi_dot^k) of eq. 14 from this step's inputs
+    (a non-finite one replaced by the last finite sample) and the previous samples kept
+    in ``memory`` (layout ``_V_PREV``, ``_PSI_DOT_PREV``, ``_HAS_PREV``; the current
+    ones at the first step), which then takes the new ones."""
+    v_next = np.asarray(v_in, dtype=float)
+    psi_dot_next = float(psi_dot_in)
+    if not np.all(np.isfinite(v_next)):
+        v_next = memory[_V_PREV].copy()
+    if not np.isfinite(psi_dot_next):
+        psi_dot_next = float(memory[_PSI_DOT_PREV])
+    if memory[_HAS_PREV] > 0.5:
+        v_prev, psi_dot_prev = memory[_V_PREV].copy(), float(memory[_PSI_DOT_PREV])
+    else:
+        v_prev, psi_dot_prev = v_next, psi_dot_next
+    memory[_V_PREV], memory[_PSI_DOT_PREV], memory[_HAS_PREV] = v_next, psi_dot_next, 1.0
+    return v_next, v_prev, psi_dot_next, psi_dot_prev
 
 
 def unpack_particles(particles: np.ndarray):
@@ -453,22 +479,9 @@ class ObstacleMap(LeafSystem):
         self._store_nearest(discrete_state, kept, cells[kept], r[kept])
 
     def _velocity_samples(self, context, discrete_state):
-        """(^H v^{k+1}, ^H v^k, psi_dot^{k+1}, psi_dot^k) of eq. 14: the inputs (a
-        non-finite one replaced by the last finite sample) and the memory's previous
-        samples (the current ones at the first update); the memory takes the new ones."""
-        memory = discrete_state.get_mutable_value(int(self._memory))
-        v_next = np.asarray(self._v.Eval(context), dtype=float)
-        psi_dot_next = float(self._psi_dot.Eval(context)[0])
-        if not np.all(np.isfinite(v_next)):
-            v_next = memory[_V_PREV].copy()
-        if not np.isfinite(psi_dot_next):
-            psi_dot_next = float(memory[_PSI_DOT_PREV])
-        if memory[_HAS_PREV] > 0.5:
-            v_prev, psi_dot_prev = memory[_V_PREV].copy(), float(memory[_PSI_DOT_PREV])
-        else:
-            v_prev, psi_dot_prev = v_next, psi_dot_next
-        memory[_V_PREV], memory[_PSI_DOT_PREV], memory[_HAS_PREV] = v_next, psi_dot_next, 1.0
-        return v_next, v_prev, psi_dot_next, psi_dot_prev
+        """Eq. 14's velocity samples (:func:`eq14_velocity_samples`)."""
+        return eq14_velocity_samples(discrete_state.get_mutable_value(int(self._memory)),
+                                     self._v.Eval(context), self._psi_dot.Eval(context)[0])
 
     def _noise(self, step: int, slots: int):
         """n_v (slots, 3), n_psi (slots,) of time-update step ``step`` for the first

@@ -113,6 +113,21 @@ def closest_pixels(depth: np.ndarray, table: np.ndarray, params: ObstacleSectors
     return index, z_chosen, valid
 
 
+def pixel_rays(K: np.ndarray, width: int, height: int, stride: int = 1) -> np.ndarray:
+    """Rays K^-1 (u, v, 1)^T at unit depth (3, P) of every ``stride``-th pixel column and
+    row, in the row-major order of ``depth[::stride, ::stride].ravel()``."""
+    v, u = np.mgrid[0:height:stride, 0:width:stride]
+    return np.linalg.solve(np.asarray(K, dtype=float),
+                           np.vstack([u.ravel(), v.ravel(), np.ones(u.size)]))
+
+
+def camera_points_H(rays_C: np.ndarray, z: np.ndarray, R_QC: np.ndarray, p_QC: np.ndarray,
+                    phi: float, theta: float) -> np.ndarray:
+    """Points (3, k) in H of pixels with rays ``rays_C`` (3, k) at depths ``z`` (k,) [m]:
+    ^H p = R_Q^H (R_C^Q z ray + ^Q p_C) (O_H = O_Q: rotation only). ``p_QC`` (3, 1)."""
+    return v_H_from_v_Q(p_Q_from_p_C(rays_C * z, R_QC, p_QC), phi, theta)
+
+
 def unpack_points(points: np.ndarray):
     """(P, valid) from a ``points`` vector: P (S, 3) in H [m] (NaN rows where invalid),
     valid (S,) bool. Rows with valid = 1 but non-finite coordinates count as invalid."""
@@ -164,9 +179,7 @@ class ObstacleSectors(LeafSystem):
         self.n_points = params.n_sectors * params.m_sectors
         self._table = sector_table(
             sector_labels(width, height, params.n_sectors, params.m_sectors), self.n_points)
-        v, u = np.divmod(np.arange(width * height), width)
-        # ray of every pixel in C at unit depth: K^-1 (u, v, 1)^T, (3, width height)
-        self._rays_C = np.linalg.solve(np.asarray(K, dtype=float), np.vstack([u, v, np.ones_like(u)]))
+        self._rays_C = pixel_rays(K, width, height)  # every pixel's ray in C, (3, width height)
         self._R_QC = np.asarray(R_QC, dtype=float)
         self._p_QC = np.asarray(p_QC, dtype=float).reshape(3, 1)  # column: broadcasts over points
         self._depth = self.DeclareAbstractInputPort(
@@ -192,9 +205,8 @@ class ObstacleSectors(LeafSystem):
         index, z, valid = closest_pixels(depth, self._table, self.params)
         rows = self._no_points().reshape(self.n_points, len(POINT_FIELDS))
         if valid.any():
-            p_C = self._rays_C[:, index[valid]] * z[valid]  # (3, k)
-            p_Q = p_Q_from_p_C(p_C, self._R_QC, self._p_QC)
-            rows[valid, :3] = v_H_from_v_Q(p_Q, phi, theta).T  # O_H = O_Q: rotation only
+            rows[valid, :3] = camera_points_H(self._rays_C[:, index[valid]], z[valid], self._R_QC,
+                                              self._p_QC, phi, theta).T
             rows[valid, 3] = 1.0
         return rows.ravel()
 

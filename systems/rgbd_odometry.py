@@ -51,7 +51,7 @@ the IMU propagation. Two measurements that need no texture bound the drift: the 
 drag in the specific force's x and y in Q (ref. [18], Martin and Salaun; from the
 preintegrated sum S), which pulls ^Q v_xy with ``drag_time_constant_s``, its offset
 b_drag learnt like b_hat while frames are accepted; and the floor's depth below O_Q
-(the optional ``floor_point`` input, ``systems/floor_below.py``), which corrects v_z in
+(the optional ``floor_point`` input: the floor where it is seen, ``systems/floor_below.py``), which corrects v_z in
 a third-order complementary filter (``floor_aiding_rad_per_s``) from the first failed
 frame until a frame is accepted.
 
@@ -261,8 +261,8 @@ class RgbdOdometry(LeafSystem):
     ``depth_image`` in metres with NaN for invalid pixels (``DepthNoiseModel``);
     ``omega_hat``: ^Q omega_hat_Q [rad/s]; ``phi_theta_hat`` [rad]; ``imu_integral``:
     the ``ImuPreintegration`` output (psi, V, skipped, S) for the propagation between
-    accepted frames; ``floor_point`` (optional): the ``FloorBelow`` output for the
-    floor aiding. ``imu_period_s``: the IMU's sample period (sigma_v). Outputs are
+    accepted frames; ``floor_point`` (optional): the ``FloorBelow`` output
+    ``seen_floor_point`` for the floor aiding. ``imu_period_s``: the IMU's sample period (sigma_v). Outputs are
     held between frames: ``v_hat`` [m/s, H]; ``valid`` (1 when this frame was tracked
     and accepted); ``odometry_failures`` (count; frames that did not arrive — images of
     the wrong size, e.g. empty — count as failed); ``sigma_v`` [m/s] and

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from systems.command_pan_scanning import CommandPanScanning, rotate_command
+from systems.command_pan_scanning import CommandPanScanning
 from systems.reference_generator import ReferenceGenerator, ReferenceGeneratorParams
 
 PARAMS = ReferenceGeneratorParams(A=0.5, omega=1.0, A_prime=0.9, phi_omega=-0.2)
@@ -39,16 +39,6 @@ def test_same_pan_terms_as_the_haptic_reference_generator():
         _, psi_dot_r, psi_bar_s = outputs(system, t, [0.0, 0.0, 0.0], 0.0, gate=0.5)
         psi_dot_s, psi_bar, _ = generator.pan_scanning(t, 0.5)
         assert psi_dot_r == pytest.approx(psi_dot_s) and psi_bar_s == pytest.approx(psi_bar)
-
-
-def test_rotation_keeps_the_direction_in_the_centre_frame():
-    """H is C yawed by psi_bar_s (right-handed about z down): rotating the H vector back
-    by psi_bar_s gives the command."""
-    v = np.array([0.3, -0.2, 0.05])
-    for psi in (-0.5, 0.1, 0.4):
-        v_H = rotate_command(v, psi)
-        c, s = math.cos(psi), math.sin(psi)
-        np.testing.assert_allclose([c * v_H[0] - s * v_H[1], s * v_H[0] + c * v_H[1], v_H[2]], v, atol=1e-12)
 
 
 def test_gate_off_or_pan_off_pass_the_command_through():

@@ -16,10 +16,15 @@ import pytest
 from uavdiagram.config import load_scenario
 from uavdiagram.run import simulate
 
+#: These scenarios isolate the barrier, the map's memory and the depth-fault handling
+#: with the camera's 45 deg wedge fixed (no pan-scanning) and unknown space counted as
+#: free, as they were designed; "no data, no go" would hold every motion outside the
+#: wedge (tested in test_free_space.py and analysis/unseen_table.py).
+ISOLATED = ["reference.generator.pan_scanning=false", "obstacles.no_data_go=true"]
+
 PUSH_AT_THE_COLUMN = [
     "output.recording=false", "duration_s=14", "velocity_source.kind=ideal",
-    "operator.kind=haptic", "supervisor.takeoff_time_s=1.5",
-    "reference.generator.pan_scanning=false",
+    "operator.kind=haptic", "supervisor.takeoff_time_s=1.5", *ISOLATED,
     "vehicle.initial_position_m=[-2.5, -0.2, 0.0]", "vehicle.initial_yaw_deg=-45",
     "operator.hand_script=[{t: 0, q: [0,0,0]}, {t: 4.5, q: [0,0,0]}, {t: 5.0, q: [0.045,0,0]}]",
 ]
@@ -107,7 +112,7 @@ CAMERA_AZIMUTH_DEG, CAMERA_HALF_FOV_DEG = 45.0, 22.5
 
 SIDEWAYS_AFTER_A_TURN = [
     "output.recording=false", "duration_s=11", "velocity_source.kind=ideal",
-    "supervisor.takeoff_time_s=1.0",
+    "supervisor.takeoff_time_s=1.0", *ISOLATED,
     # the column 1.6 m away, 45 deg right of the nose: in the middle of the camera's view
     "vehicle.initial_position_m=[-0.83, 0.93, 0.0]", "vehicle.initial_yaw_deg=0",
     # turn 45 deg left (the column leaves the view: 90 deg right), then slide right at it
@@ -143,7 +148,7 @@ def test_sideways_approach_from_memory_does_not_collide(sideways_after_a_turn):
 
 
 DEPTH_FAULTS = [
-    "output.recording=false", "duration_s=11.5", "supervisor.takeoff_time_s=1.0",
+    "output.recording=false", "duration_s=11.5", "supervisor.takeoff_time_s=1.0", *ISOLATED,
     "vehicle.initial_position_m=[-4.0, 1.5, 0.0]", "vehicle.initial_yaw_deg=-45",
     "operator.script=[{t: 0, v: [0,0,0], psi_dot: 0}, {t: 2.5, v: [0.3,0,0], psi_dot: 0}]",
     "faults=[{signal: camera.depth_image, start_s: 5.0, end_s: 5.1, value: .nan},"

@@ -26,7 +26,7 @@ CAMERA_PITCH = np.radians(30.0)
 CAMERA_HEIGHT = 1.0
 Z_FAR = 10.0  # [m] beyond the farthest wall seen from the camera poses below
 #: every world SDF under scenarios/ (the textures of SURFACES are exactly theirs)
-WORLD_MODELS = ("models/arena.sdf", "models/office.sdf")
+WORLD_MODELS = ("models/arena.sdf", "models/office.sdf", "models/hall.sdf")
 OFFICE = WorldConfig(model="models/office.sdf")
 
 

@@ -30,6 +30,7 @@ from systems.haptic_device import HapticDeviceParams
 from systems.haptic_feedback import HapticFeedbackParams
 from systems.imu_model import ImuParams
 from systems.obstacle_avoidance import ObstacleAvoidanceParams
+from systems.free_space import FreeSpaceParams
 from systems.obstacle_map import ObstacleMapParams
 from systems.obstacle_sectors import ObstacleSectorsParams
 from systems.operator_view import OperatorViewParams
@@ -140,6 +141,13 @@ class ObstaclesConfig:
     """Repulsive potentials; updated at the map's 100 Hz, with a 0.3 m vertical band
     (points up to 0.3 m above or below O_Q count by their horizontal distance; plain
     3-D from 0.5 m): the camera sees a near column only below the vehicle."""
+    no_data_go: bool = False
+    """False (default, as PX4's ``CP_GO_NO_DATA``): "no data, no go" -- the horizontal
+    speed into directions whose free space is unknown is capped (``avoidance``'s
+    ``no_data_speed_mps``, eq. A5 of ``systems/obstacle_avoidance.py``) from the
+    free-space evidence (``free_space``, ``systems/free_space.py``). True: unknown
+    directions count as free (only seen obstacles act)."""
+    free_space: FreeSpaceParams = field(default_factory=FreeSpaceParams)
 
 
 @dataclass

@@ -103,8 +103,9 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
         v_command = add_obstacle_avoidance(w, camera.depth_image, camera.K, vehicle, attitude,
                                            v_hat, v_command)
     if "floor_below" in w.systems and config.velocity_source.kind == "odometry":
-        # the floor's depth below aids the vertical velocity of failed frames
-        builder.Connect(w.systems["floor_below"].GetOutputPort("floor_point"),
+        # the floor's depth below, where the floor is seen, aids the vertical velocity of
+        # failed frames
+        builder.Connect(w.systems["floor_below"].GetOutputPort("seen_floor_point"),
                         w.systems["velocity_source"].GetInputPort("floor_point"))
     if camera is not None and config.visual_feedback.enabled:
         map_cells = (w.systems["obstacle_map"].GetOutputPort("cell_nearest")

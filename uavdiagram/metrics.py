@@ -183,6 +183,19 @@ def _failsafe_metrics(signals: dict[str, Signal], config, t: np.ndarray) -> dict
     return metrics
 
 
+def _no_data_metrics(signals: dict[str, Signal], t: np.ndarray, flying: np.ndarray) -> dict:
+    """"No data, no go" (eq. A5 of the avoidance): ``unknown_motion_limited_s``, the
+    flying time while the cap on motion into unknown space acted, and
+    ``max_speed_into_unknown_mps``, the largest true horizontal speed at those times
+    (0 when it never acted). Empty without the free-space evidence."""
+    if "no_data_limited" not in signals or t.size < 2:
+        return {}
+    limited = (signals["no_data_limited"].at(t)[:, 0] > 0.5) & flying
+    speed = np.linalg.norm(signals["true_v_H"].data[:, :2], axis=1)
+    return {"unknown_motion_limited_s": float(np.count_nonzero(limited) * np.mean(np.diff(t))),
+            "max_speed_into_unknown_mps": float(speed[limited].max()) if limited.any() else 0.0}
+
+
 #: the velocity error is judged from this long after a fault window ends [s]
 FAULT_SETTLE_S = 0.5
 
@@ -224,6 +237,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
         **_pan_metrics(signals, config, t, flying),
         **_haptic_metrics(signals),
         **_failsafe_metrics(signals, config, t),
+        **_no_data_metrics(signals, t, flying),
         "flying_time_s": float(np.count_nonzero(flying_mask(signals, t, 0.0)) * np.mean(np.diff(t)))
         if t.size > 1 else 0.0,
         "final_mode": FlightMode(int(signals["mode"].data[-1, 0])).name,

@@ -7,7 +7,10 @@ desired velocity (eq. 7).
                                +--points--> FloorBelow --floor_point------------+
 
 The floor below (``systems/floor_below.py``, on by ``obstacles.floor_below``) is one
-more obstacle point after the map's per-cell points.
+more obstacle point after the map's per-cell points. The free-space evidence
+(``systems/free_space.py``, from the same depth frames) tells the avoidance how far
+each horizontal direction is known to be free: "no data, no go" (unless
+``obstacles.no_data_go``).
 
 The sum v_r = v_d + v_o of eq. 7 is a Drake ``Adder`` here, so that the avoidance sees
 the operator's v_d itself (it limits the approach speed along each obstacle direction).
@@ -18,6 +21,7 @@ from pydrake.systems.primitives import Adder, Multiplexer
 
 from systems.camera_view import CameraView
 from systems.floor_below import FloorBelow
+from systems.free_space import FreeSpaceMap
 from systems.obstacle_avoidance import ObstacleAvoidance
 from systems.obstacle_map import PARTICLE_FIELDS, ObstacleMap
 from systems.obstacle_sectors import POINT_FIELDS, ObstacleSectors
@@ -36,7 +40,19 @@ def add_obstacle_avoidance(w: Wiring, depth_image: OutputPort, K, vehicle, attit
     view = CameraView(K, rgbd.width, rgbd.height, vehicle.R_QC, vehicle.p_QC)
     local_map = w.add("obstacle_map", ObstacleMap(settings.map, n_points, period, 2 * tick, view))
     rows = local_map.n_cells + (1 if settings.floor_below else 0)
-    avoidance = w.add("obstacle_avoidance", ObstacleAvoidance(rows, settings.avoidance))
+    n_free_bins = 0 if settings.no_data_go else settings.free_space.n_bins
+    avoidance = w.add("obstacle_avoidance", ObstacleAvoidance(rows, settings.avoidance, n_free_bins))
+    if n_free_bins:
+        free = w.add("free_space", FreeSpaceMap(settings.free_space, K, rgbd.width, rgbd.height,
+                                                vehicle.R_QC, vehicle.p_QC, period, tick))
+        builder.Connect(depth_image, free.GetInputPort("depth_image"))
+        builder.Connect(attitude.GetOutputPort("phi_theta"), free.GetInputPort("phi_theta_hat"))
+        builder.Connect(v_hat, free.GetInputPort("v_hat"))
+        builder.Connect(attitude.GetOutputPort("psi_dot_hat"), free.GetInputPort("psi_dot_hat"))
+        builder.Connect(free.GetOutputPort("free_distance"), avoidance.GetInputPort("free_distance"))
+        w.log("free_distance", free.GetOutputPort("free_distance"),
+              [f"bin_{b}" for b in range(n_free_bins)], "m (H)", period=config.output.map_log_period_s)
+        w.log("no_data_limited", avoidance.GetOutputPort("no_data_limited"), ["limited"], "1")
     builder.Connect(depth_image, sectors.GetInputPort("depth_image"))
     builder.Connect(attitude.GetOutputPort("phi_theta"), sectors.GetInputPort("phi_theta_hat"))
     builder.Connect(sectors.GetOutputPort("points"), local_map.GetInputPort("points"))
@@ -45,7 +61,7 @@ def add_obstacle_avoidance(w: Wiring, depth_image: OutputPort, K, vehicle, attit
     builder.Connect(attitude.GetOutputPort("psi_dot_hat"), local_map.GetInputPort("psi_dot_hat"))
     obstacle_points = local_map.GetOutputPort("obstacle_points")
     if settings.floor_below:
-        floor = w.add("floor_below", FloorBelow(settings.floor, n_points))
+        floor = w.add("floor_below", FloorBelow(settings.floor, n_points, settings.sectors.n_sectors))
         builder.Connect(sectors.GetOutputPort("points"), floor.GetInputPort("points"))
         both = w.add("map_and_floor_points", Multiplexer([obstacle_points.size(), len(POINT_FIELDS)]))
         builder.Connect(obstacle_points, both.get_input_port(0))

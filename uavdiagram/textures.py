@@ -73,6 +73,9 @@ SURFACES: dict[str, Surface] = {
     "shelf_a": Surface(1.1, 1.9, 512, (50, 25, 5), (250, 215, 140)),
     "shelf_b": Surface(1.1, 1.9, 512, (5, 35, 35), (160, 245, 235)),
     "shelf_c": Surface(1.1, 1.9, 512, (45, 10, 20), (250, 180, 190)),
+    # scenarios/models/hall.sdf (it also uses the office's floor, walls, ceiling, cabinet, box_e)
+    "hall_partition_west": Surface(2.2, 2.8, 1024, (20, 40, 35), (230, 245, 215)),
+    "hall_partition_east": Surface(2.2, 2.8, 1024, (45, 25, 35), (245, 215, 225)),
 }
 
 
