@@ -25,6 +25,8 @@ def test_defaults_are_the_papers_hardware():
     ("tracker:\n  k_pp: [1, 2, 3]\n", "k_pp"),  # typo
     ("duration_s: fast\n", "duration_s"),  # wrong type
     ("tracker:\n  k_p: [1, 2]\n", "k_p"),  # invalid value
+    ("visual_feedback:\n  yaw_response_time_constant_s: 0\n", "yaw_response_time_constant_s"),
+    ("visual_feedback:\n  yaw_response_time_constant_s: .inf\n", "yaw_response_time_constant_s"),
 ])
 def test_bad_scenario_names_the_field(tmp_path, text, field):
     path = tmp_path / "bad.yaml"

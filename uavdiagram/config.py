@@ -9,6 +9,7 @@ MultibodyPlantConfig, CameraConfig), as in Drake's ``examples/hardware_sim``.
 
 
 import copy
+import math
 from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 from typing import Optional
@@ -211,9 +212,23 @@ class VisualFeedbackConfig:
     enabled: bool = True
     """Build the pan compensator and the operator view."""
     compensator: PanCompensatorParams = field(default_factory=PanCompensatorParams)
+    yaw_response_time_constant_s: float = 0.18
+    """The compensator subtracts the operator's psi_dot_d as the yaw loop follows it, a
+    first-order lag of this time constant [s], not as commanded: a step of psi_dot_d
+    (a script's turn) otherwise leaves the loop's lag, a pulse near the pan band, that
+    displaces the peaks the frequency is estimated from. Measured: the tracker's yaw
+    rate after a 0.4 rad/s step in hover reaches 63 % at 0.155 s; the area above the
+    response is 0.18 s."""
     view: OperatorViewParams = field(default_factory=OperatorViewParams)
     snapshot_times_s: list[float] = field(default_factory=list)
     """Times [s] at which the run writes a PNG snapshot of the operator view."""
+
+    def validate(self) -> None:
+        """Raises ValueError naming the first invalid field."""
+        tau = self.yaw_response_time_constant_s
+        if isinstance(tau, bool) or not isinstance(tau, (int, float)) or not (0 < tau < math.inf):
+            raise ValueError("visual_feedback.yaw_response_time_constant_s must be a positive "
+                             f"number [s], got {tau!r}")
 
 
 @dataclass

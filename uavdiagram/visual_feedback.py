@@ -1,8 +1,9 @@
 """The operator's visual feedback (paper Sec. VI-B, Fig. 5): the pan compensator on the
 measured yaw rate and the compensated operator view, optionally written to a video.
 
-    omega_m, phi_theta_hat, psi_dot_d --> PanCompensator --px--> OperatorView --view--> VideoWriter
-    color_image, phi_theta_hat, map cell_nearest ---------^
+    omega_m, phi_theta_hat --------------------------> PanCompensator --px--> OperatorView --view--> VideoWriter
+    psi_dot_d --> lag (the yaw loop's response) ------^                        ^
+    color_image, phi_theta_hat, map cell_nearest -------------------------------+
 
 The compensator runs at the IMU rate; the view just after each camera frame (one IMU
 tick after the frame instant, when the colour image is the new one) and the writer one
@@ -13,6 +14,7 @@ import math
 from pathlib import Path
 
 from pydrake.systems.framework import OutputPort
+from pydrake.systems.primitives import LinearSystem
 
 from systems.operator_view import OperatorView
 from systems.pan_compensator import PanCompensator, k_px_from_camera
@@ -25,8 +27,8 @@ VIDEO_NAME = "operator_view.mp4"
 def add_visual_feedback(w: Wiring, color_image: OutputPort, K, vehicle, onboard,
                         psi_dot_operator: OutputPort, map_cells: OutputPort | None,
                         failsafe: OutputPort, video_dir: Path | None) -> None:
-    """Wires the pan compensator (fed the operator's yaw-rate command psi_dot_d too,
-    ``systems/pan_compensator.py``) and the operator view (with the supervisor's
+    """Wires the pan compensator (fed the operator's yaw-rate command psi_dot_d too, as
+    the yaw loop follows it: ``yaw_response_time_constant_s``; ``systems/pan_compensator.py``) and the operator view (with the supervisor's
     ``failsafe`` banner); with ``video_dir``, the video writer (``operator_view.mp4`` and
     the configured snapshots)."""
     config, builder = w.config, w.builder
@@ -36,7 +38,11 @@ def add_visual_feedback(w: Wiring, color_image: OutputPort, K, vehicle, onboard,
     compensator = w.add("pan_compensator", PanCompensator(k_px, settings.compensator))
     builder.Connect(onboard.omega_m, compensator.GetInputPort("omega_m"))
     builder.Connect(onboard.attitude.GetOutputPort("phi_theta"), compensator.GetInputPort("phi_theta_hat"))
-    builder.Connect(psi_dot_operator, compensator.GetInputPort("psi_dot_operator"))
+    # psi_dot_d as the yaw loop follows it: x <- a x + (1 - a) psi_dot_d at the IMU rate
+    a = math.exp(-tick / settings.yaw_response_time_constant_s)
+    followed = w.add("psi_dot_d_followed", LinearSystem([[a]], [[1.0 - a]], [[1.0]], [[0.0]], tick))
+    builder.Connect(psi_dot_operator, followed.get_input_port())
+    builder.Connect(followed.get_output_port(), compensator.GetInputPort("psi_dot_operator"))
 
     n_particles = 0 if map_cells is None else map_cells.size() // 5
     period = 1.0 / rgbd.fps
