@@ -54,7 +54,7 @@ SITUATIONS = {
 #: what the table reports of each run
 KEYS = ("collisions", "min_true_obstacle_distance_m", "min_estimated_obstacle_distance_m",
         "unknown_motion_limited_s", "max_speed_into_unknown_mps", "velocity_estimate_rmse_mps",
-        "final_mode")
+        "haptic_force_max_N", "final_mode")
 
 
 def situation_overrides(situation: str, operator: str) -> tuple:

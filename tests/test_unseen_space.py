@@ -44,6 +44,12 @@ def test_without_the_limit_the_same_slide_ends_on_the_partition():
     assert m["min_true_obstacle_distance_m"] < 0.35
 
 
+#: the handle's largest force on the free push through the opening (measured 1.76 N:
+#: the centring spring at 22.6 mm and the cue of the velocity lag, eqs. 15-18); a
+#: refused push adds the capped command's v_o (measured 2.5 N)
+FREE_PUSH_FORCE_N = 1.8
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("operator", ["scripted", "haptic"])
 @pytest.mark.parametrize("situation", sorted(SITUATIONS))
@@ -60,7 +66,11 @@ def test_every_situation_is_flown_without_contact(situation, operator):
         assert np.linalg.norm(moved) < 0.25
         assert row["unknown_motion_limited_s"] > 10.0
         assert row["max_speed_into_unknown_mps"] < 0.1
+        if operator == "haptic":  # the cap is part of v_o: the cue renders the refusal
+            assert row["haptic_force_max_N"] > FREE_PUSH_FORCE_N + 0.4
     elif situation == "opening":  # beyond the partition's far face (x = 1.1)
         assert row["final_position_m"][0] > 1.4
+        if operator == "haptic":
+            assert row["haptic_force_max_N"] < FREE_PUSH_FORCE_N + 0.2
     else:  # pushed into the wall or the corner
         assert row["min_true_obstacle_distance_m"] < 0.6
