@@ -135,6 +135,8 @@ class SupervisorParams:
                      "touchdown_margin_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"supervisor.{name} must be positive, got {getattr(self, name)!r}")
+        if not (math.isfinite(self.takeoff_time_s) and self.takeoff_time_s >= 0):
+            raise ValueError(f"supervisor.takeoff_time_s must be finite and >= 0, got {self.takeoff_time_s!r}")
         if self.takeoff_height_m <= self.ground_clearance_m:
             raise ValueError("supervisor.takeoff_height_m must exceed ground_clearance_m")
         for name in ("period_s", "takeoff_speed_mps", "landing_speed_mps", "touchdown_speed_mps",

@@ -14,6 +14,7 @@ The system is a ``TemplateSystem`` written with AutoDiff-safe maths so that Drak
 """
 
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -66,10 +67,13 @@ class VelocityTrackerParams:
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
         for name in ("k_p", "k_i", "k_d", "setpoint_weight"):
-            if len(getattr(self, name)) != 3:
+            gains = getattr(self, name)
+            if len(gains) != 3:
                 raise ValueError(f"tracker.{name} needs 3 entries (H x, y, z)")
-        if self.period_s <= 0:
-            raise ValueError("tracker.period_s must be positive")
+            if not all(math.isfinite(g) and g >= 0 for g in gains):
+                raise ValueError(f"tracker.{name} must be finite and >= 0, got {list(gains)!r}")
+        if not (math.isfinite(self.period_s) and self.period_s > 0):
+            raise ValueError(f"tracker.period_s must be positive, got {self.period_s!r}")
         if not 0.0 < self.max_tilt_deg < 80.0:
             raise ValueError("tracker.max_tilt_deg must lie in (0, 80)")
 

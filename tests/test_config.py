@@ -1,5 +1,7 @@
 """Scenario configuration: typed loading, errors that name the field, CLI overrides."""
 
+import re
+
 import pytest
 
 from uavdiagram.config import ScenarioConfig, apply_override, load_scenario
@@ -61,3 +63,27 @@ def test_unknown_kind_and_fault_signal_are_errors():
         load_scenario(None, ("velocity_source.kind=magic",))
     with pytest.raises(ValueError, match="unknown signal"):
         load_scenario(None, ("faults=[{signal: imu.nope, start_s: 1, end_s: 2}]",))
+
+
+@pytest.mark.parametrize("override, field", [
+    ("tracker.k_p=[.nan, 1, 1]", "tracker.k_p"),             # a NaN gain would reach the rotors
+    ("tracker.k_d=[1, -0.5, 1]", "tracker.k_d"),
+    ("tracker.period_s=.nan", "tracker.period_s"),
+    ("camera.pitch_down_deg=.nan", "camera.pitch_down_deg"),
+    ("camera.yaw_right_deg=.inf", "camera.yaw_right_deg"),
+    ("camera.p_QC_m=[0.1, 0.1]", "camera.p_QC_m"),
+    ("vehicle.k_drag=.nan", "vehicle.k_drag"),
+    ("vehicle.initial_yaw_deg=.nan", "vehicle.initial_yaw_deg"),
+    ("vehicle.initial_position_m=[0, .nan, 0]", "vehicle.initial_position_m"),
+    ("duration_s=.nan", "duration_s"),
+    ("duration_s=.inf", "duration_s"),
+    ("supervisor.takeoff_time_s=.nan", "supervisor.takeoff_time_s"),  # would never take off
+    ("faults=[{signal: imu.a_m, start_s: 5.0, end_s: 4.0}]", "faults"),
+    ("faults=[{signal: imu.a_m, start_s: .nan, end_s: 4.0}]", "faults"),
+    ("operator.hand_script.99.q=[0, 0, 0]", "operator.hand_script.99.q"),  # past the end
+    ("tracker.k_p.5=1", "tracker.k_p.5"),
+    ("operator.script.x.v=[0, 0, 0]", "operator.script.x.v"),
+])
+def test_bad_values_are_refused_naming_the_field(override, field):
+    with pytest.raises(ValueError, match=re.escape(field)):
+        load_scenario(None, (override,))

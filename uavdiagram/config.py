@@ -79,6 +79,15 @@ class CameraSettings:
     """Camera position ^Q p_C in the quadrotor frame (NED) [m]."""
     depth_noise: DepthNoiseParams = field(default_factory=DepthNoiseParams)
 
+    def validate(self) -> None:
+        """Raises ValueError naming the first invalid field."""
+        if not (math.isfinite(self.yaw_right_deg) and -180.0 <= self.yaw_right_deg <= 180.0):
+            raise ValueError(f"camera.yaw_right_deg must lie in [-180, 180], got {self.yaw_right_deg!r}")
+        if not (math.isfinite(self.pitch_down_deg) and -90.0 < self.pitch_down_deg < 90.0):
+            raise ValueError(f"camera.pitch_down_deg must lie in (-90, 90), got {self.pitch_down_deg!r}")
+        if len(self.p_QC_m) != 3 or not all(math.isfinite(x) for x in self.p_QC_m):
+            raise ValueError(f"camera.p_QC_m needs 3 finite entries [m], got {self.p_QC_m!r}")
+
 
 @dataclass
 class VelocitySourceConfig:
@@ -264,8 +273,8 @@ class ScenarioConfig:
     def validate(self) -> None:
         """Runs every nested ``validate()``, then the cross-field checks."""
         _validate_nested(self)
-        if self.duration_s <= 0:
-            raise ValueError("duration_s must be positive")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"duration_s must be a positive finite number [s], got {self.duration_s!r}")
         if self.library_threads is not None and self.library_threads < 1:
             raise ValueError(f"library_threads must be >= 1 or null, got {self.library_threads}")
         if self.velocity_source.kind not in ("ideal", "odometry"):
@@ -288,6 +297,9 @@ class ScenarioConfig:
                                  f"not to {fault.signal!r}")
             if fault.offset and not isinstance(FAULT_SIGNALS[fault.signal], int):
                 raise ValueError(f"faults: 'offset' applies to vector signals, not to {fault.signal!r}")
+            if not (math.isfinite(fault.start_s) and fault.end_s > fault.start_s):
+                raise ValueError(f"faults: the window of {fault.signal!r} needs a finite start_s "
+                                 f"before end_s, got [{fault.start_s!r}, {fault.end_s!r}]")
 
 
 def _validate_nested(config) -> None:
@@ -315,21 +327,38 @@ def apply_override(data: dict, assignment: str) -> None:
     if "=" not in assignment:
         raise ValueError(f"--set expects dotted.key=value, got {assignment!r}")
     key, text = assignment.split("=", 1)
-    parts = key.strip().split(".")
+    key = key.strip()
+    parts = key.split(".")
     node = data
     for i, part in enumerate(parts[:-1]):
         nxt = parts[i + 1]
         if isinstance(node, list):
-            node = node[int(part)]
+            node = node[_list_index(node, part, key)]
             continue
+        if not isinstance(node, dict):
+            raise ValueError(f"--set {key}: '{'.'.join(parts[:i])}' is a value, not a section")
         if part not in node or node[part] is None:
             node[part] = [] if nxt.isdigit() else {}
         node = node[part]
     last = parts[-1]
     if isinstance(node, list):
-        node[int(last)] = _parse_value(text)
-    else:
+        node[_list_index(node, last, key)] = _parse_value(text)
+    elif isinstance(node, dict):
         node[last] = _parse_value(text)
+    else:
+        raise ValueError(f"--set {key}: '{'.'.join(parts[:-1])}' is a value, not a section")
+
+
+def _list_index(items: list, part: str, key: str) -> int:
+    """The entry ``part`` of a list an override reaches into, or a ValueError naming
+    ``key`` (not a number, or past the list's end: only existing entries can be set)."""
+    if not part.isdigit():
+        raise ValueError(f"--set {key}: expected a list index, got {part!r}")
+    index = int(part)
+    if index >= len(items):
+        raise ValueError(f"--set {key}: index {index} is past the end of the list "
+                         f"({len(items)} entries; the scenario file must define the entry)")
+    return index
 
 
 def load_scenario(path: Optional[str | Path] = None, overrides: tuple[str, ...] = ()) -> ScenarioConfig:
@@ -346,7 +375,9 @@ def load_scenario(path: Optional[str | Path] = None, overrides: tuple[str, ...] 
     where = f"{path}: " if path else ""
     try:
         config = _load_typed(data)
-    except (RuntimeError, ValueError, TypeError) as err:
+    except _LOAD_ERRORS as err:
+        if isinstance(err, AssertionError):
+            err = "a section where the scenario has a list or a value"
         field_name = _first_bad_field(data)
         prefix = f"field '{field_name}': " if field_name and field_name not in str(err) else ""
         raise ValueError(f"{where}{prefix}{err}") from None
@@ -355,6 +386,11 @@ def load_scenario(path: Optional[str | Path] = None, overrides: tuple[str, ...] 
     except ValueError as err:
         raise ValueError(f"{where}{err}") from None
     return config
+
+
+#: what pydrake's typed YAML loader raises on bad data (it asserts where a section meets
+#: a list or a value)
+_LOAD_ERRORS = (RuntimeError, ValueError, TypeError, AssertionError)
 
 
 def _load_typed(data: dict) -> ScenarioConfig:
@@ -378,6 +414,6 @@ def _first_bad_field(data: dict):
             single = {key: single}
         try:
             _load_typed(single)
-        except (RuntimeError, ValueError, TypeError):
+        except _LOAD_ERRORS:
             return ".".join(str(p) for p in path)
     return None

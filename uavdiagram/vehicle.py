@@ -10,6 +10,7 @@ generalized force models it in C++, with no per-step Python and AutoDiff-ready.
 """
 
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,11 +56,17 @@ class VehicleConfig:
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
-        if len(self.initial_position_m) != 3:
-            raise ValueError("vehicle.initial_position_m needs 3 entries")
-        if self.k_drag < 0 or self.motor_time_constant_s <= 0 or self.max_thrust_per_rotor_N <= 0:
-            raise ValueError("vehicle: k_drag >= 0, motor_time_constant_s > 0 and "
-                             "max_thrust_per_rotor_N > 0 are required")
+        if len(self.initial_position_m) != 3 or not all(math.isfinite(x) for x in self.initial_position_m):
+            raise ValueError(f"vehicle.initial_position_m needs 3 finite entries, got {self.initial_position_m!r}")
+        if not math.isfinite(self.initial_yaw_deg):
+            raise ValueError(f"vehicle.initial_yaw_deg must be finite, got {self.initial_yaw_deg!r}")
+        for name, lowest, included in (("k_drag", 0.0, True), ("moment_ratio_m", 0.0, True),
+                                       ("motor_time_constant_s", 0.0, False),
+                                       ("max_thrust_per_rotor_N", 0.0, False)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and (value >= lowest if included else value > lowest)):
+                raise ValueError(f"vehicle.{name} must be a finite number "
+                                 f"{'>=' if included else '>'} {lowest:g}, got {value!r}")
 
 
 @dataclass
