@@ -12,6 +12,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Linearize, LinearSystem, LogVectorOutput
 
+from systems.haptic_device import HapticDevice
 from systems.haptic_feedback import (
     FAULT_FAILSAFE, FAULT_HANDLE, FAULT_VELOCITY, FAULT_YAW_RATE, HapticFeedback,
     HapticFeedbackParams)
@@ -350,9 +351,8 @@ def test_linearisable_sampled():
 # -- with the device: no algebraic loop, the expected equilibrium -------------------------
 
 def test_device_loop_settles_where_the_springs_balance_the_hand():
-    haptic_device = pytest.importorskip("systems.haptic_device")
     builder = DiagramBuilder()
-    device = builder.AddSystem(haptic_device.HapticDevice())
+    device = builder.AddSystem(HapticDevice())
     feedback = builder.AddSystem(HapticFeedback(HapticFeedbackParams(), K_V, K_PSI))
     hand = builder.AddSystem(ConstantVectorSource(np.array([2.0, -1.0, 0.5])))  # N
     zero3 = builder.AddSystem(ConstantVectorSource(np.zeros(3)))

@@ -53,19 +53,46 @@ def estimated_distance(signals: dict[str, Signal], t: np.ndarray) -> np.ndarray:
     return signals["estimated_distance"].at(t)[:, 0]
 
 
+def _tracking_metrics(signals: dict[str, Signal], t: np.ndarray, flying: np.ndarray) -> dict:
+    """RMS errors of the velocity tracking (true vs v_r), the velocity estimate and the
+    attitude estimate over the settled FLYING samples ``flying``, and of the two
+    velocities over the whole airborne flight (``..._airborne``: take-off, landing and
+    the failsafe modes too). ``t``: the samples of the true state."""
+    v_true = signals["true_v_H"].data
+    v_r, v_hat = signals["v_r"].at(t), signals["v_hat"].at(t)
+    att_error = signals["phi_theta_hat"].at(t) - signals["true_euler"].data[:, :2]
+    airborne = in_modes(signals["mode"], t, AIRBORNE_MODES)
+    return {
+        "velocity_tracking_rmse_mps": _rmse(v_true[flying] - v_r[flying]),
+        "velocity_estimate_rmse_mps": _rmse(v_hat[flying] - v_true[flying]),
+        "attitude_estimate_rmse_deg": float(np.degrees(_rmse(att_error[flying]))),
+        "velocity_tracking_rmse_airborne_mps": _rmse(v_true[airborne] - v_r[airborne]),
+        "velocity_estimate_rmse_airborne_mps": _rmse(v_hat[airborne] - v_true[airborne]),
+    }
+
+
 def _obstacle_metrics(signals: dict[str, Signal], t: np.ndarray, d_true: np.ndarray,
                       flying: np.ndarray) -> dict:
-    """Estimated vs true distance while flying (paper Fig. 8)."""
+    """Estimated vs true distance while flying (paper Fig. 8: "the estimated distance
+    always underestimates the real distance"), strictly: the fraction of samples with
+    estimate <= true, of the avoidance's points (map and floor below) and of the map's
+    particles alone (``map_closest``; an empty map does not underestimate), and the
+    largest overestimate (0 when there is none)."""
     if "estimated_distance" not in signals or not flying.any():
         return {}
     d_est = estimated_distance(signals, t)
     coverage = signals["map_coverage"].at(t)[:, 0]
     est, true = d_est[flying], d_true[flying]
-    return {
+    metrics = {
         "min_estimated_obstacle_distance_m": float(np.min(est)),
-        "distance_underestimate_fraction": float(np.mean(est <= true + 0.02)),
+        "distance_underestimate_fraction": float(np.mean(est <= true)),
+        "distance_overestimate_max_m": float(max(0.0, np.max(est - true))),
         "map_azimuth_coverage_deg": float(np.mean(coverage[flying])),
     }
+    if "map_closest" in signals:
+        d_map = signals["map_closest"].at(t)[flying, 3]
+        metrics["distance_underestimate_fraction_map_only"] = float(np.mean(d_map <= true))
+    return metrics
 
 
 #: the pan frequency estimate has converged once within this relative error
@@ -90,8 +117,9 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
     """The pan compensator (Sec. VI-B) against ground truth (evaluation only): the
     commanded pan frequency omega and the true pan displacement, the true yaw minus its
     mean over one pan period centred on each sample (the centre of the oscillation).
-    ``pan_convergence_s``: from the start of the pan (entering FLYING) to the first
-    locked sample within ``PAN_LOCK_TOLERANCE`` of omega; the other two over the flying
+    ``pan_convergence_s``: from the start of the pan (entering FLYING) to the time the
+    estimate enters ``PAN_LOCK_TOLERANCE`` of omega, locked, and stays there for the
+    rest of the flying samples (inf if it never does); the other two over the flying
     samples from one pan period after it (the band-pass settles in 1 / (zeta omega) and
     psi_hat_s fades in after the lock); NaN when the flight ends before that. The
     residual leaves out the samples whose centred period contains an operator turn
@@ -105,9 +133,13 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
     locked = signals["pan_locked"].at(t)[:, 0] > 0.5
     converged = flying & locked & (np.abs(omega_hat / omega - 1.0) < PAN_LOCK_TOLERANCE)
     t_start = t[np.argmax(flying)]
-    if not converged.any():
+    outside = np.flatnonzero(flying & ~converged)
+    stays = converged.copy()
+    if outside.size:
+        stays[:outside[-1] + 1] = False
+    if not stays.any():
         return {"pan_convergence_s": float("inf")}
-    t_converged = t[np.argmax(converged)]
+    t_converged = t[np.argmax(stays)]
     after = flying & (t >= t_converged + 2 * np.pi / omega)
     psi = np.unwrap(signals["true_euler"].at(t)[:, 2])
     window = int(round(2 * np.pi / omega / np.mean(np.diff(t))))
@@ -205,11 +237,6 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
     t = signals["body_state"].t
     sim_time = float(t[-1]) if t.size else 0.0
     flying = flying_mask(signals, t)
-    v_true = signals["true_v_H"].data
-    v_r = signals["v_r"].at(t)
-    v_hat = signals["v_hat"].at(t)
-    att_true = signals["true_euler"].data[:, :2]
-    att_hat = signals["phi_theta_hat"].at(t)
     rotor = signals["rotor_command"].data
 
     prox = signals["proximity"]
@@ -225,9 +252,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
         "sim_time_s": sim_time,
         "wall_time_s": float(wall_time_s),
         "realtime_factor": sim_time / wall_time_s if wall_time_s > 0 else float("inf"),
-        "velocity_tracking_rmse_mps": _rmse(v_true[flying] - v_r[flying]),
-        "velocity_estimate_rmse_mps": _rmse(v_hat[flying] - v_true[flying]),
-        "attitude_estimate_rmse_deg": float(np.degrees(_rmse(att_hat[flying] - att_true[flying]))),
+        **_tracking_metrics(signals, t, flying),
         "collisions": _episodes(obstacle_contact) + _episodes(floor_contact_in_flight),
         "min_true_obstacle_distance_m": float(np.min(d_true)) if d_true.size else float("inf"),
         "nan_events": int(nan_events),
