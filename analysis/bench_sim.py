@@ -39,14 +39,14 @@ import pstats
 import tempfile
 from pathlib import Path
 
-from uavdiagram.config import load_scenario
+from uavdiagram.config import NO_CAMERA, load_scenario
 from uavdiagram.run import simulate
 from uavdiagram.world import SCENARIOS_DIR
 
 #: (stage, what it adds, overrides that switch the loop up to that stage on).
 STAGES = (
     ("core", "plant, IMU, attitude filter, tracker, supervisor, operator; no camera",
-     ("camera.enabled=false", "velocity_source.kind=ideal")),
+     NO_CAMERA),
     ("render", "RgbdSensor render + depth noise",
      ("camera.enabled=true", "obstacles.enabled=false", "visual_feedback.enabled=false",
       "velocity_source.kind=ideal")),

@@ -24,12 +24,16 @@ In flight a quadrotor's accelerometer sees thrust plus rotor drag, not gravity
 (Martin & Salauen, ref. [18]): while the vehicle accelerates horizontally at a, the
 measured direction misses the true tilt by about a/g. k_P therefore trades how much of
 an acceleration phase leaks into the estimate (about k_P dv/g rad for a velocity change
-dv) against how fast gyro errors are corrected. For the first ``alignment_time_s``
-(on the ground before take-off) larger gains align roll, pitch and the gyro bias fast.
+dv) against how fast gyro errors are corrected. While the vehicle rests on the ground
+before its first take-off (the ``armed`` input still 0), larger gains align roll, pitch
+and the gyro bias fast: there the accelerometer measures gravity alone. The first armed
+sample ends the alignment for good (a landing does not bring it back).
 """
 
 import math
 from dataclasses import dataclass
+
+import numpy as np
 
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -38,7 +42,8 @@ from systems.frames import euler_rates_from_omega_Q
 # Layout of the internal discrete-state group.
 _Q = slice(0, 4)  # quaternion (w, x, y, z) of R_hat = R_Q^W
 _NAN = 4  # number of updates with a non-finite input
-_N_INTERNAL = 12  # + gyro bias estimate (3), last valid gyro sample (3), aligned flag
+_N_INTERNAL = 13  # + gyro bias estimate (3), last valid gyro sample (3), aligned flag,
+# armed-once flag (the ground alignment is over)
 
 
 @dataclass
@@ -56,11 +61,9 @@ class AttitudeFilterParams:
     # rad/s^2 per rad, bias gain; k_I = k_P^2/4 makes the linearised error loop
     # critically damped (double pole at -k_P/2: bias settles in ~20 s).
     k_I: float = 0.0625
-    # s, initial alignment: for this long after the start the filter uses the fast
-    # gains below, so that roll/pitch and the gyro bias settle while the vehicle still
-    # rests on the ground (take-off is at 2 s in the paper's run, Sec. VII).
-    alignment_time_s: float = 1.5
-    # rad/s, correction gain during the alignment.
+    # rad/s, correction gain of the ground alignment: until the vehicle is first armed
+    # the filter uses these fast gains, so that roll/pitch and the gyro bias settle while
+    # it rests on the ground (take-off is at 2 s in the paper's run, Sec. VII).
     k_P_alignment: float = 4.0
     # rad/s^2 per rad, bias gain during the alignment (k_P_alignment^2 / 4).
     k_I_alignment: float = 4.0
@@ -80,8 +83,7 @@ class AttitudeFilterParams:
         """Raise ValueError naming the first invalid field."""
         if not (self.period_s > 0.0 and math.isfinite(self.period_s)):
             raise ValueError(f"AttitudeFilterParams.period_s must be positive, got {self.period_s}")
-        for name in ("k_P", "k_I", "bias_limit", "alignment_time_s", "k_P_alignment",
-                     "k_I_alignment"):
+        for name in ("k_P", "k_I", "bias_limit", "k_P_alignment", "k_I_alignment"):
             value = getattr(self, name)
             if not (value >= 0.0 and math.isfinite(value)):
                 raise ValueError(
@@ -102,6 +104,22 @@ def gyro_lowpass_coefficient(params: AttitudeFilterParams) -> float:
     return params.period_s / (tau + params.period_s)
 
 
+def ground_alignment_remaining(params: AttitudeFilterParams, rest_s: float) -> float:
+    """The fraction of an initial gyro-bias error the ground alignment leaves after
+    ``rest_s`` at rest: the linearised error loop at the fast gains, characteristic
+    s^2 + k_P s + k_I with the bias error starting alone, b(t)/b(0) = (r1 e^{r2 t} -
+    r2 e^{r1 t}) / (r1 - r2) ((1 - r t) e^{r t} for a double root r; 4 e^{-3} = 0.20 at
+    the default gains after 1.5 s, 0.09 after 2 s)."""
+    k_P, k_I = params.k_P_alignment, params.k_I_alignment
+    if k_I <= 0.0:
+        return 1.0
+    r1, r2 = np.roots([1.0, k_P, k_I]).astype(complex)
+    t = max(rest_s, 0.0)
+    if abs(r1 - r2) < 1e-9 * max(1.0, abs(r1)):
+        return float(abs((1.0 - r1 * t) * np.exp(r1 * t)))
+    return float(abs((r1 * np.exp(r2 * t) - r2 * np.exp(r1 * t)) / (r1 - r2)))
+
+
 class AttitudeFilter(LeafSystem):
     """Complementary filter on SO(3) for phi_hat, theta_hat plus low-passed gyro (Sec. IV).
 
@@ -115,7 +133,9 @@ class AttitudeFilter(LeafSystem):
 
     Ports: ``a_m`` (3, m/s^2, specific force in Q), ``omega_m`` (3, rad/s, in Q),
     ``psi_dot_bias`` (1, rad/s, optional: the yaw-rate bias measured by vision, removed
-    along the vertical, module docstring; unconnected means 0);
+    along the vertical, module docstring; unconnected means 0), ``armed`` (1: the
+    supervisor's motor enable; the fast ground-alignment gains apply until it is first
+    > 0.5);
     ``phi_theta`` (2, rad: phi_hat, theta_hat of R_Q^W = R_x(pi) R_z(psi) R_y(theta)
     R_x(phi)), ``omega_hat`` (3, rad/s, ^Q omega_hat_Q), ``quaternion`` (4, w x y z of
     R_hat = R_Q^W, w >= 0, yaw drifting), ``nan_events`` (1, count), ``psi_dot_hat`` (1,
@@ -128,6 +148,7 @@ class AttitudeFilter(LeafSystem):
         - a_m
         - omega_m
         - psi_dot_bias
+        - armed
         output_ports:
         - phi_theta
         - omega_hat
@@ -144,6 +165,7 @@ class AttitudeFilter(LeafSystem):
         self._a_m = self.DeclareVectorInputPort("a_m", 3)
         self._omega_m = self.DeclareVectorInputPort("omega_m", 3)
         self._psi_dot_bias = self.DeclareVectorInputPort("psi_dot_bias", 1)
+        self._armed = self.DeclareVectorInputPort("armed", 1)
         phi_theta = self.DeclareDiscreteState(2)
         omega_hat = self.DeclareDiscreteState(3)
         initial = [0.0] * _N_INTERNAL
@@ -199,13 +221,14 @@ class AttitudeFilter(LeafSystem):
 
     def _update(self, context, discrete_state):
         limit, half_dt, alpha, gravity, gate = self._constants
-        aligning = context.get_time() < self._params.alignment_time_s
-        k_P, kI_dt = self._alignment_gains if aligning else self._gains
         ax, ay, az = self._a_m.Eval(context).tolist()
         wx, wy, wz = self._omega_m.Eval(context).tolist()
         # The handler's discrete_state starts as a copy of the current state.
         internal = discrete_state.get_mutable_value(self._internal)
-        qw, qx, qy, qz, nan_events, bx, by, bz, lx, ly, lz, aligned = internal.tolist()
+        qw, qx, qy, qz, nan_events, bx, by, bz, lx, ly, lz, aligned, armed_once = internal.tolist()
+        if not armed_once and self._armed.Eval(context)[0] > 0.5:
+            armed_once = 1.0
+        k_P, kI_dt = self._gains if armed_once else self._alignment_gains
 
         # A sum is finite iff every term is (sensor values never overflow it).
         a_finite = math.isfinite(ax + ay + az)
@@ -275,7 +298,7 @@ class AttitudeFilter(LeafSystem):
             aligned = 1.0
             omega_hat[:] = [wx - bx, wy - by, wz - bz]
 
-        internal[:] = [qw, qx, qy, qz, nan_events, bx, by, bz, lx, ly, lz, aligned]
+        internal[:] = [qw, qx, qy, qz, nan_events, bx, by, bz, lx, ly, lz, aligned, armed_once]
         # phi = atan2(-R21, -R22), theta = asin(R20) of R_hat = R_Q^W (see frames.py).
         r20 = 2.0 * (qx * qz - qw * qy)
         r21 = 2.0 * (qy * qz + qw * qx)

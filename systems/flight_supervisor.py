@@ -27,8 +27,10 @@ default because the IMU-propagated estimate, bias-corrected from the odometry, d
 less than the level attitude does (the attitude estimate's tilt error times g), and
 keeps braking once the odometry is back (measured: ``analysis/fault_table.py``, README).
 A scheduled LANDING goes on when the estimate is lost (close to the floor the camera
-often is): level (FAILSAFE_LEVEL) while it is untrusted, so that a drifting estimate does
-not push the vehicle sideways at touch-down. Either landing also ends once the commanded
+often is), the tracker braking on the IMU-propagated estimate while it is untrusted, as in
+FAILSAFE_LANDING (``failsafe_landing_level`` holds it level in both instead): in the
+office's landing 0.47 m from an obstacle with the odometry failing, level drifted 0.2 m/s into
+it, braking 0.07 m/s (``analysis/fault_table.py``). Either landing also ends once the commanded
 height (the height gained in the take-off plus every commanded climb and descent since)
 is ``touchdown_margin_s`` of descent below the floor: an estimate on the IMU alone may
 miss the touch-down. Take-off is not guarded: it integrates the vertical estimate for a
@@ -118,7 +120,8 @@ class SupervisorParams:
     touch-down (the impact saturates the accelerometer), and the vehicle must not push
     on the floor, or bounce off it, on a drifting estimate."""
     failsafe_landing_level: bool = False
-    """FAILSAFE_LANDING with the horizontal velocity loop off, the attitude held level
+    """A landing without a trusted estimate (FAILSAFE_LANDING, or LANDING while the
+    estimate is untrusted) with the horizontal velocity loop off, the attitude held level
     (True), or still braking on the IMU-propagated estimate as in HOLD (False)."""
     resume_height: bool = True
     """Back in FLYING after a failsafe, climb back to the commanded height at which HOLD
@@ -294,11 +297,10 @@ class FlightSupervisor(LeafSystem):
 
     def _tracker_failsafe(self, mode: FlightMode, trusted: bool) -> float:
         """The ``tracker_failsafe`` output in ``mode`` (the tracker's FAILSAFE_* values)."""
-        if mode == FlightMode.HOLD or (mode == FlightMode.FAILSAFE_LANDING
-                                       and not self.params.failsafe_landing_level):
+        if mode == FlightMode.HOLD:
             return FAILSAFE_HOLD
         if mode == FlightMode.FAILSAFE_LANDING or (mode == FlightMode.LANDING and not trusted):
-            return FAILSAFE_LEVEL
+            return FAILSAFE_LEVEL if self.params.failsafe_landing_level else FAILSAFE_HOLD
         return FAILSAFE_NONE
 
     def _update(self, context, discrete_state):

@@ -14,7 +14,7 @@ from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
 from pydrake.systems.analysis import Simulator
 
-from systems.attitude_filter import AttitudeFilter, AttitudeFilterParams
+from systems.attitude_filter import AttitudeFilter, AttitudeFilterParams, ground_alignment_remaining
 from systems.frames import R_WQ, R_z, euler_from_R_WQ
 
 G = 9.81
@@ -29,9 +29,10 @@ def specific_force(R):
 class Harness:
     """Steps one AttitudeFilter with inputs set before each update."""
 
-    def __init__(self, params=None):
+    def __init__(self, params=None, armed=0.0):
         self.filter = AttitudeFilter(params)
         self.context = self.filter.CreateDefaultContext()
+        self.filter.GetInputPort("armed").FixValue(self.context, [armed])
         self.outputs = {
             name: self.filter.GetOutputPort(name)
             for name in ("phi_theta", "omega_hat", "quaternion", "nan_events")
@@ -46,10 +47,17 @@ class Harness:
         return self.filter.GetOutputPort(name).Eval(self.context)
 
 
-def simulate_constant(a_m, omega_m, duration, params=None):
-    """Run through a Simulator with constant inputs; returns (filter, its context)."""
-    filt = AttitudeFilter(params)
+def simulated(filt, armed=0.0):
+    """A Simulator of ``filt`` with its ``armed`` input fixed (0: resting on the ground)."""
     simulator = Simulator(filt)
+    filt.GetInputPort("armed").FixValue(simulator.get_mutable_context(), [armed])
+    return simulator
+
+
+def simulate_constant(a_m, omega_m, duration, params=None):
+    """Run through a Simulator with constant inputs, at rest; returns (filter, its context)."""
+    filt = AttitudeFilter(params)
+    simulator = simulated(filt)
     context = simulator.get_mutable_context()
     filt.GetInputPort("a_m").FixValue(context, a_m)
     filt.GetInputPort("omega_m").FixValue(context, omega_m)
@@ -92,7 +100,7 @@ def test_static_tilt_converges_from_a_wrong_estimate():
     # signal (as if the rotation had been missed): only the correction can fix it.
     phi, theta = 10 * DEG, -5 * DEG
     filt = AttitudeFilter()
-    simulator = Simulator(filt)
+    simulator = simulated(filt)
     context = simulator.get_mutable_context()
     filt.GetInputPort("omega_m").FixValue(context, [0.0, 0.0, 0.0])
     filt.GetInputPort("a_m").FixValue(context, [0.0, 0.0, -G])
@@ -124,7 +132,7 @@ def test_vision_yaw_rate_bias_removes_the_vertical_gyro_bias(phi, theta):
     b_psi = 0.05
     omega_m = -b_psi * (R.T @ np.array([0.0, 0.0, 1.0]))  # the body rate of a yaw rate b_psi
     filt = AttitudeFilter()
-    simulator = Simulator(filt)
+    simulator = simulated(filt)
     context = simulator.get_mutable_context()
     filt.GetInputPort("a_m").FixValue(context, specific_force(R))
     filt.GetInputPort("omega_m").FixValue(context, omega_m)
@@ -246,7 +254,7 @@ def test_drag_manoeuvre_error_budget():
     # Cruising, the accelerometer sees only the drag -k_d v / m = -0.125 m/s^2 along x_Q.
     cruise = np.argmin(np.abs(t - 4.0))
     assert f_Q[cruise, 0] == pytest.approx(-0.25 * 0.5 / 1.0, rel=1e-3)
-    h = Harness(AttitudeFilterParams(alignment_time_s=0.0))  # already flying at t = 0
+    h = Harness(armed=1.0)  # already flying at t = 0
     err = np.zeros_like(t)
     for k in range(len(t) - 1):
         h.step(f_Q[k], omega[k])
@@ -257,10 +265,56 @@ def test_drag_manoeuvre_error_budget():
     assert abs(err[-1]) < 0.3 * DEG  # back in hover the error decays
 
 
+def _xy_bias_error_after(armed_at: list[tuple[float, float]], bias, duration: float) -> float:
+    """|omega_hat_xy| [rad/s] at rest with a constant x/y gyro bias, the ``armed`` input
+    switched at the given (time, value) pairs: what the bias estimate has not yet removed."""
+    filt = AttitudeFilter()
+    simulator = simulated(filt)
+    context = simulator.get_mutable_context()
+    filt.GetInputPort("a_m").FixValue(context, [0.0, 0.0, -G])
+    filt.GetInputPort("omega_m").FixValue(context, bias)
+    for t, armed in armed_at:
+        simulator.AdvanceTo(t)
+        filt.GetInputPort("armed").FixValue(context, [armed])
+    simulator.AdvanceTo(duration)
+    return float(np.linalg.norm(filt.GetOutputPort("omega_hat").Eval(context)[:2]))
+
+
+def test_fast_alignment_lasts_while_resting_before_the_first_take_off():
+    """The ground alignment is keyed to the supervisor's arming, not to the clock: resting
+    3 s (past the old 1.5 s) the fast gains (double pole at -2/s) remove a 1 deg/s bias;
+    armed at 0.5 s (an early take-off) the flight gains (double pole at -0.25/s) remove
+    little of it by 3 s; disarmed again (landed) the fast gains do not come back."""
+    bias = np.array([1.0, -1.0, 0.0]) * DEG / np.sqrt(2.0)
+    resting = _xy_bias_error_after([], bias, 3.0)
+    early_take_off = _xy_bias_error_after([(0.5, 1.0)], bias, 3.0)
+    landed_again = _xy_bias_error_after([(0.5, 1.0), (1.0, 0.0)], bias, 3.0)
+    # hand-computed: (1 + 2t) e^{-2t} of 1 deg/s at t = 3 s is 0.017 deg/s
+    assert resting < 0.03 * DEG
+    # at the flight gains, ~0.6 deg/s are left (0.5 s of alignment, then 2.5 s at -0.25/s)
+    assert early_take_off > 0.3 * DEG
+    assert landed_again == pytest.approx(early_take_off, rel=0.05)
+
+
+def test_ground_alignment_remaining_by_hand():
+    """Double root -2 at the default fast gains: (1 + 2t) e^{-2t}; distinct roots -1, -3
+    (k_I = 3): (3 e^{-t} - e^{-3t}) / 2; and the simulated filter agrees (the x/y bias
+    error left after 1.5 s at rest, from the test above's harness)."""
+    params = AttitudeFilterParams()
+    assert ground_alignment_remaining(params, 1.5) == pytest.approx(4 * math.exp(-3), rel=1e-9)
+    assert ground_alignment_remaining(params, 0.0) == pytest.approx(1.0)
+    distinct = AttitudeFilterParams(k_I_alignment=3.0)
+    assert ground_alignment_remaining(distinct, 1.5) == pytest.approx((3 * math.exp(-1.5) - math.exp(-4.5)) / 2,
+                                                                        rel=1e-9)
+    bias = np.array([1.0, 0.0, 0.0]) * DEG
+    simulated_left = _xy_bias_error_after([], bias, 1.5) / (1.0 * DEG)
+    assert simulated_left == pytest.approx(ground_alignment_remaining(params, 1.5), abs=0.02)
+
+
 def test_no_direct_feedthrough_and_port_layout():
     filt = AttitudeFilter()
     assert not filt.HasAnyDirectFeedthrough()
-    assert [filt.get_input_port(i).get_name() for i in range(3)] == ["a_m", "omega_m", "psi_dot_bias"]
+    assert [filt.get_input_port(i).get_name() for i in range(4)] == ["a_m", "omega_m", "psi_dot_bias", "armed"]
     names = [filt.get_output_port(i).get_name() for i in range(4)]
     assert names == ["phi_theta", "omega_hat", "quaternion", "nan_events"]
     assert [filt.get_output_port(i).size() for i in range(4)] == [2, 3, 4, 1]

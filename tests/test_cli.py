@@ -14,7 +14,8 @@ METRIC_KEYS = {"sim_time_s", "wall_time_s", "realtime_factor", "velocity_trackin
                "velocity_estimate_rmse_mps", "attitude_estimate_rmse_deg", "collisions",
                "min_true_obstacle_distance_m", "nan_events", "odometry_failures",
                "min_estimated_obstacle_distance_m", "distance_underestimate_fraction",
-               "map_azimuth_coverage_deg", "pan_convergence_s", "haptic_force_max_N",
+               "map_azimuth_coverage_deg", "pan_convergence_s", "operator_view_residual_coverage",
+               "haptic_force_max_N",
                "haptic_force_max_time_s", "flying_time_s", "final_mode", "max_rotor_command_N"}
 OUTPUTS = ("velocity_H.png", "yaw_rate.png", "distances.png", "haptic.png", "haptic_force.png",
            "attitude.png", "rotor_commands.png", "snapshots.png", "snapshot_7s.png",
@@ -23,12 +24,12 @@ OUTPUTS = ("velocity_H.png", "yaw_rate.png", "distances.png", "haptic.png", "hap
 
 @pytest.fixture(scope="module")
 def short_run(tmp_path_factory):
-    """The paper's arena run (scenarios/arena.yaml) shortened to 9 s: take-off at 0.5 s,
-    the hand pushes the handle forward from 5 s, pan-scanning from the take-off."""
+    """The paper's arena run (scenarios/arena.yaml) shortened to 10 s: take-off at 2 s
+    (after the attitude filter's ground alignment), the hand pushes the handle forward
+    from 5 s, pan-scanning from the take-off."""
     out = tmp_path_factory.mktemp("run")
-    code = main(["run", str(SCENARIOS_DIR / "arena.yaml"), "--out", str(out), "--duration", "9",
-                 "--quiet", "--set", "supervisor.takeoff_time_s=0.5",
-                 "--set", "visual_feedback.snapshot_times_s=[7]"])
+    code = main(["run", str(SCENARIOS_DIR / "arena.yaml"), "--out", str(out), "--duration", "10",
+                 "--quiet", "--set", "visual_feedback.snapshot_times_s=[7]"])
     assert code == 0
     return out
 
@@ -37,13 +38,14 @@ def short_run(tmp_path_factory):
 def test_the_shortened_paper_run_writes_every_output_with_sane_metrics(short_run):
     metrics = json.loads((short_run / "metrics.json").read_text())
     assert METRIC_KEYS <= metrics.keys(), METRIC_KEYS - metrics.keys()
-    assert metrics["sim_time_s"] == pytest.approx(9.0)
+    assert metrics["sim_time_s"] == pytest.approx(10.0)
     assert metrics["nan_events"] == 0 and metrics["collisions"] == 0
     assert metrics["final_mode"] == "FLYING" and metrics["flying_time_s"] > 5.0
     assert metrics["velocity_estimate_rmse_mps"] < 0.05
     assert metrics["min_true_obstacle_distance_m"] > 0.35
     assert metrics["distance_underestimate_fraction"] > 0.9
-    assert 0.0 < metrics["haptic_force_max_N"] < 12.0  # the omega.6's force limit
+    # felt with the push from 5 s (not a take-off transient), and below the omega.6's 12 N
+    assert 1.0 < metrics["haptic_force_max_N"] < 12.0 and 5.0 <= metrics["haptic_force_max_time_s"] <= 10.0
     for name in OUTPUTS:
         assert (short_run / name).stat().st_size > 10_000, name
     assert (short_run / "recording.html").stat().st_size > 100_000

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from systems.flight_supervisor import FlightMode
-from uavdiagram.config import load_scenario
+from uavdiagram.config import NO_CAMERA, load_scenario
 from uavdiagram.run import simulate
 
-FAST = ("camera.enabled=false", "velocity_source.kind=ideal", "output.recording=false",
+FAST = NO_CAMERA + ("output.recording=false",
         "supervisor.takeoff_time_s=0.5")
 
 

@@ -4,7 +4,7 @@ import re
 
 import pytest
 
-from uavdiagram.config import ScenarioConfig, apply_override, load_scenario
+from uavdiagram.config import NO_CAMERA, ScenarioConfig, apply_override, load_scenario
 from uavdiagram.world import SCENARIOS_DIR
 
 
@@ -41,8 +41,7 @@ def test_overrides_reach_nested_fields_and_list_entries(tmp_path):
     path = tmp_path / "s.yaml"
     path.write_text("operator:\n  script:\n    - {t: 0, v: [0, 0, 0]}\n    - {t: 5, v: [0.5, 0, 0]}\n")
     config = load_scenario(path, ("tracker.k_p=[3, 3, 4]", "operator.script.1.v=[0, 0.2, 0]",
-                                  "camera.enabled=false", "velocity_source.kind=ideal",
-                                  "plant.time_step=0.001"))
+                                  *NO_CAMERA, "plant.time_step=0.001"))
     assert config.tracker.k_p == [3, 3, 4]
     assert config.operator.script[1].v == [0, 0.2, 0]
     assert config.camera.enabled is False
@@ -87,3 +86,14 @@ def test_unknown_kind_and_fault_signal_are_errors():
 def test_bad_values_are_refused_naming_the_field(override, field):
     with pytest.raises(ValueError, match=re.escape(field)):
         load_scenario(None, (override,))
+
+
+def test_camera_off_must_say_what_goes_with_it():
+    """Without the camera, avoidance and the operator view have no images: refused unless
+    switched off explicitly (``NO_CAMERA``), instead of being dropped silently."""
+    with pytest.raises(ValueError, match=r"camera.enabled.*obstacles and visual_feedback"):
+        load_scenario(None, ("camera.enabled=false", "velocity_source.kind=ideal"))
+    with pytest.raises(ValueError, match=r"visual_feedback.enabled=false"):
+        load_scenario(None, ("camera.enabled=false", "velocity_source.kind=ideal", "obstacles.enabled=false"))
+    config = load_scenario(None, NO_CAMERA)
+    assert not (config.camera.enabled or config.obstacles.enabled or config.visual_feedback.enabled)

@@ -160,11 +160,13 @@ def test_touchdown_needs_touchdown_time_of_continuous_rest():
         np.testing.assert_array_equal(v_r, [0, 0, 0])
 
 
-def test_nan_estimate_during_landing_is_not_a_touchdown():
+@pytest.mark.parametrize("level", [False, True])
+def test_nan_estimate_during_landing_is_not_a_touchdown(level):
     """A lost estimate is no evidence of rest: 2 s of NaN while descending must neither
     declare touch-down (which would disarm in the air) nor stall the later detection; the
-    landing goes on, level while the estimate is untrusted."""
-    rig = flying_rig(touchdown_margin_s=100.0)  # the detector alone
+    landing goes on while the estimate is untrusted, the tracker braking on the
+    IMU-propagated estimate as in HOLD (or, with failsafe_landing_level, level)."""
+    rig = flying_rig(touchdown_margin_s=100.0, failsafe_landing_level=level)  # the detector alone
     rig.step_until(FlightMode.LANDING, 0.0)
     for _ in range(400):
         rig.step(0.3)
@@ -173,7 +175,7 @@ def test_nan_estimate_during_landing_is_not_a_touchdown():
         mode, v_r, _, enable = rig.step(math.nan)
         assert (mode, enable) == (FlightMode.LANDING, 1.0)
         np.testing.assert_allclose(v_r, [0, 0, 0.3])
-        assert _failsafe_outputs(rig)[:2] == (0.0, FAILSAFE_LEVEL)
+        assert _failsafe_outputs(rig)[:2] == (0.0, FAILSAFE_LEVEL if level else FAILSAFE_HOLD)
     assert rig.step_until(FlightMode.LANDED, 0.0) == 167
 
 

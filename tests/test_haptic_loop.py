@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from analysis.yaw_loop import fit_sinusoid
-from uavdiagram.config import load_scenario
+from uavdiagram.config import NO_CAMERA, load_scenario
 from uavdiagram.run import simulate
 
 PUSH_Q_X = 0.045  # m, intended; the centring spring K_f makes the hand hold ~0.039 m
 PUSH = (f"operator.hand_script=[{{t: 0, q: [0, 0, 0]}}, {{t: 4.5, q: [0, 0, 0]}},"
         f" {{t: 5.0, q: [{PUSH_Q_X}, 0, 0]}}]")
-BASE = ("camera.enabled=false", "velocity_source.kind=ideal", "output.recording=false",
+BASE = NO_CAMERA + ("output.recording=false",
         "supervisor.takeoff_time_s=1.5", "operator.kind=haptic", PUSH,
         # nose 45 deg left of +x_W, so that alpha (the camera, 45 deg right) points along +x_W
         "vehicle.initial_position_m=[-4.0, 1.5, 0.0]", "vehicle.initial_yaw_deg=-45")
@@ -27,6 +27,12 @@ def _window(signal, t0, t1):
 @pytest.fixture(scope="module")
 def pan_scanning():
     return simulate(load_scenario(None, BASE + ("duration_s=22",)))
+
+
+@pytest.fixture(scope="module")
+def cue_off():
+    """The same flight to 8 s with the cue of eq. 15 off (K = 0): damping and centring only."""
+    return simulate(load_scenario(None, BASE + ("duration_s=8", "haptic.feedback.K=[0, 0, 0]")))
 
 
 @pytest.fixture(scope="module")
@@ -65,11 +71,25 @@ def test_pan_scanning_swings_the_yaw_but_the_uav_flies_straight(pan_scanning):
 
 
 @pytest.mark.xdist_group("test_haptic_loop.pan_scanning")
-def test_operator_feels_the_uav_lag(pan_scanning):
+def test_operator_feels_the_uav_lag(pan_scanning, cue_off):
+    """While the UAV accelerates after the push (5.0-5.6 s) the handle pushes back harder
+    than with the cue off (the centring spring alone gives ~1.6 N: 40 N/m x 0.039 m), and
+    the cue's own part, -K (q_x - q_tilde_x) of eq. 15, opposes the push then and has
+    faded once the UAV flies what the handle commands (12-18 s)."""
     s = pan_scanning.signals
-    _, tau = _window(s["tau_applied"], 5.0, 5.6)  # the UAV is still accelerating
+    _, tau = _window(s["tau_applied"], 5.0, 5.6)
+    _, tau_off = _window(cue_off.signals["tau_applied"], 5.0, 5.6)
     _, q = _window(s["q"], 5.0, 5.6)
-    assert np.all(q[:, 0] > 0) and np.mean(tau[:, 0]) < -1.0, "a force opposing the push"
-    _, tau_steady = _window(s["tau_applied"], 12.0, 18.0)
-    assert np.all(np.linalg.norm(tau_steady, axis=1) <= 12.0 + 1e-9)
+    assert np.all(q[:, 0] > 0)
+    assert np.mean(tau[:, 0]) - np.mean(tau_off[:, 0]) < -1.0, "the cue adds a force opposing the push"
+    K_x = pan_scanning.sim.systems["haptic_feedback"].params.K[0]
+
+    def cue_x(t0, t1):
+        _, q = _window(s["q"], t0, t1)
+        _, q_tilde = _window(s["q_tilde"], t0, t1)
+        return -K_x * (q[:, 0] - q_tilde[:, 0])
+
+    accelerating, steady = np.mean(cue_x(5.0, 5.6)), np.mean(cue_x(12.0, 18.0))
+    assert accelerating < -1.0
+    assert abs(steady) < 0.3 * abs(accelerating), "the lag's cue fades once the UAV keeps up"
     assert pan_scanning.metrics["collisions"] == 0 and pan_scanning.metrics["nan_events"] == 0

@@ -13,7 +13,7 @@ from pydrake.geometry import Meshcat
 from pydrake.systems.sensors import CameraConfig
 
 from uavdiagram import recording
-from uavdiagram.config import load_scenario
+from uavdiagram.config import NO_CAMERA, load_scenario
 from uavdiagram.run import run_scenario
 
 CAMERA = "/drake/visualizer/quadrotor/camera"
@@ -77,8 +77,7 @@ def tracks(cmds: list[dict]) -> dict[tuple[str, str], dict[int, object]]:
 def run(tmp_path_factory):
     """A 4 s flight (take-off at 0.5 s) recorded at 30 frames/s: the HTML and its commands."""
     out = tmp_path_factory.mktemp("recording")
-    config = load_scenario(None, ("duration_s=4", "camera.enabled=false", "velocity_source.kind=ideal",
-                                  "output.plots=false",
+    config = load_scenario(None, NO_CAMERA + ("duration_s=4", "output.plots=false",
                                   "supervisor.takeoff_time_s=0.5"))
     run_scenario(config, out, progress=False)
     html = (out / "recording.html").read_text()

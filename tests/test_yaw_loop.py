@@ -7,13 +7,14 @@ import json
 import numpy as np
 import pytest
 
-from analysis.yaw_loop import build_yaw_loop, fit_sinusoid, margins, response, run_yaw_analysis
-from uavdiagram.config import load_scenario
+from analysis.yaw_loop import fit_sinusoid, run_yaw_analysis
+from uavdiagram.config import NO_CAMERA, load_scenario
+from uavdiagram.yaw_loop_model import build_yaw_loop, margins, response, yaw_response
 
 
 @pytest.fixture(scope="module")
 def config():
-    return load_scenario(None, ("camera.enabled=false", "velocity_source.kind=ideal"))
+    return load_scenario(None, NO_CAMERA)
 
 
 @pytest.fixture(scope="module")
@@ -27,6 +28,24 @@ def test_yaw_rate_tracks_slow_commands_and_rolls_off(loop):
     assert response(loop, 100.0)[0] < 0.1  # beyond the yaw bandwidth
     gm, pm = margins(loop)
     assert gm > 2.0 and 30.0 < pm < 120.0
+
+
+def test_yaw_response_integrates_the_rate_behind_the_command(loop):
+    """A 0.1 rad/s step at 1 s: psi stays 0 before it, falls behind 0.1 (t - 1) by the
+    loop's rise (between 5 and 50 mrad: 0.05-0.5 s of the command), and, the tracker's
+    rate integral driving the accumulated rate error to 0, catches up (within 2 mrad at
+    15 s, growing at 0.1 rad/s); sampled at 10 ms or at the loop's own 2 ms, the held
+    input gives the same psi at common times."""
+    t = np.round(np.arange(0.0, 15.0, 0.01), 10)
+    psi = yaw_response(loop, t, np.where(t >= 1.0, 0.1, 0.0))
+    assert np.abs(psi[t < 1.0]).max() < 1e-12
+    lag = 0.1 * np.maximum(t - 1.0, 0.0) - psi
+    assert 0.005 < lag.max() < 0.05
+    assert abs(lag[-1]) < 0.002
+    assert (psi[-1] - psi[-101]) / 1.0 == pytest.approx(0.1, rel=2e-3)
+    fine = np.round(np.arange(0.0, 15.0, loop.dt), 10)
+    psi_fine = yaw_response(loop, fine, np.where(fine >= 1.0, 0.1, 0.0))
+    np.testing.assert_allclose(psi_fine[::5], psi, atol=1e-9)
 
 
 def test_sinusoid_fit_recovers_gain_and_phase():

@@ -43,11 +43,11 @@ def simulate_yaw_sine(config: ScenarioConfig, amplitude: float, omega: float, du
     model, R_QC, p_QC = load_vehicle(plant, config.vehicle, config.camera)
     plant.Finalize()
     vehicle = add_actuation_and_imu(builder, plant, model, config.vehicle, config.imu.period_s, R_QC, p_QC)
-    onboard = add_onboard_estimation(w, vehicle)
+    enable = w.add("enable", ConstantVectorSource([1.0]))  # hovering, armed from the start
+    onboard = add_onboard_estimation(w, vehicle, enable.get_output_port())
     v_hat = add_ideal_velocity_source(w, vehicle).v_hat
     sine = w.add("pan_scanning", Sine(amplitude, omega, 0.0, 1))
     zero_velocity = w.add("v_r", ConstantVectorSource(np.zeros(3)))
-    enable = w.add("enable", ConstantVectorSource([1.0]))
     add_tracker(w, vehicle, onboard, zero_velocity.get_output_port(), sine.get_output_port(0),
                 enable.get_output_port(), v_hat)
     w.log("body_state", plant.get_state_output_port(model), [], "SI", period=config.imu.period_s)

@@ -281,6 +281,10 @@ class ScenarioConfig:
             raise ValueError(f"velocity_source.kind: unknown kind {self.velocity_source.kind!r}")
         if self.velocity_source.kind == "odometry" and not self.camera.enabled:
             raise ValueError("velocity_source.kind 'odometry' needs camera.enabled: true")
+        needs_camera = [name for name in ("obstacles", "visual_feedback") if getattr(self, name).enabled]
+        if needs_camera and not self.camera.enabled:
+            raise ValueError(f"camera.enabled: false leaves {' and '.join(needs_camera)} without images; "
+                             f"turn them off as well ({', '.join(f'{n}.enabled=false' for n in needs_camera)})")
         if self.operator.kind not in ("velocity_script", "haptic"):
             raise ValueError(f"operator.kind: unknown kind {self.operator.kind!r}")
         if self.operator.kind == "haptic":
@@ -314,6 +318,12 @@ def _validate_nested(config) -> None:
 
 
 #: signals a fault can be injected on: vector sizes, or the kind of image
+#: ``--set`` overrides of the camera-free loop (plant, IMU, filter, tracker, supervisor,
+#: operator on ideal velocity; no avoidance, no operator view): what is left when the
+#: RgbdSensor is off, said explicitly (``validate`` refuses a camera-less avoidance or view)
+NO_CAMERA = ("camera.enabled=false", "obstacles.enabled=false", "visual_feedback.enabled=false",
+             "velocity_source.kind=ideal")
+
 FAULT_SIGNALS = {"imu.a_m": 3, "imu.omega_m": 3, "velocity_source.v_hat": 3,
                  "camera.color_image": "color", "camera.depth_image": "depth"}
 

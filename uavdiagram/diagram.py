@@ -13,6 +13,7 @@ the ``ideal`` velocity source).
 
 
 import dataclasses
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 from pydrake.systems.sensors import RgbdSensor
 
+from systems.attitude_filter import ground_alignment_remaining
 from systems.command_pan_scanning import CommandPanScanning
 from systems.depth_noise import DepthNoiseModel
 from systems.flight_supervisor import FlightSupervisor, SupervisorParams
@@ -72,6 +74,24 @@ class SimulationDiagram:
         return context
 
 
+LOG = logging.getLogger(__name__)
+
+#: a take-off that leaves more of the gyro bias than this to the flight gains is logged
+ALIGNMENT_REMAINING_WARN = 0.1
+
+
+def _warn_if_take_off_before_alignment(config: ScenarioConfig) -> None:
+    """The attitude filter aligns at its fast gains only while resting before the first
+    take-off: an earlier take-off is flown, and logged, with the rest of the gyro bias
+    left to the flight gains (~20 s)."""
+    remaining = ground_alignment_remaining(config.attitude_filter, config.supervisor.takeoff_time_s)
+    if remaining > ALIGNMENT_REMAINING_WARN:
+        LOG.warning("supervisor.takeoff_time_s = %.2f s: the attitude filter's ground alignment leaves "
+                    "%.0f %% of the gyro bias at take-off (the flight gains remove it in ~20 s); "
+                    "take off later for an aligned start", config.supervisor.takeoff_time_s,
+                    100 * remaining)
+
+
 def _xyz(prefix: str) -> list[str]:
     return [f"{prefix}_{a}" for a in "xyz"]
 
@@ -89,13 +109,14 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     vehicle = add_actuation_and_imu(builder, plant, model, config.vehicle, config.imu.period_s, R_QC, p_QC)
     body_state = plant.get_state_output_port(model)
 
-    onboard = add_onboard_estimation(w, vehicle)
+    supervisor = w.add("supervisor", FlightSupervisor(supervisor_params(config)))
+    _warn_if_take_off_before_alignment(config)
+    onboard = add_onboard_estimation(w, vehicle, supervisor.GetOutputPort("enable"))
     imu, attitude = onboard.imu, onboard.attitude
 
     camera = _add_camera(w, scene_graph, plant, model) if config.camera.enabled else None
     velocity = _add_velocity_source(w, camera, vehicle, onboard)
     v_hat = w.source("velocity_source.v_hat", velocity.v_hat)
-    supervisor = w.add("supervisor", FlightSupervisor(supervisor_params(config)))
     failsafe = supervisor.GetOutputPort("failsafe")
     v_command, psi_dot_command, psi_dot_operator = _add_operator(w, vehicle, onboard, v_hat, supervisor)
     w.log("v_d", v_command, _xyz("v_d"), "m/s (H)")

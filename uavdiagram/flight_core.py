@@ -24,8 +24,9 @@ class OnboardEstimation:
     omega_m: OutputPort
 
 
-def add_onboard_estimation(w: Wiring, vehicle: Vehicle) -> OnboardEstimation:
-    """IMU model on Drake's ideal accelerometer/gyro (seeded noise), then the attitude filter."""
+def add_onboard_estimation(w: Wiring, vehicle: Vehicle, armed: OutputPort) -> OnboardEstimation:
+    """IMU model on Drake's ideal accelerometer/gyro (seeded noise), then the attitude filter
+    (its ground alignment ends when ``armed``, the motor enable, first turns on)."""
     config, builder = w.config, w.builder
     imu = w.add("imu", ImuModel(config.imu))
     builder.Connect(vehicle.accelerometer.get_measurement_output_port(), imu.GetInputPort("a_ideal"))
@@ -36,6 +37,7 @@ def add_onboard_estimation(w: Wiring, vehicle: Vehicle) -> OnboardEstimation:
     omega_m = w.source("imu.omega_m", imu.GetOutputPort("omega_m"))
     builder.Connect(a_m, attitude.GetInputPort("a_m"))
     builder.Connect(omega_m, attitude.GetInputPort("omega_m"))
+    builder.Connect(armed, attitude.GetInputPort("armed"))
     return OnboardEstimation(imu, attitude, a_m, omega_m)
 
 

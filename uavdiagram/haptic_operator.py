@@ -27,6 +27,7 @@ from systems.operator_hand import OperatorHand
 from systems.reference_generator import ReferenceGenerator, ReferenceGeneratorParams
 from uavdiagram.config import ScenarioConfig
 from uavdiagram.wiring import Wiring
+from uavdiagram.yaw_loop_model import build_yaw_loop, response
 
 
 @dataclass
@@ -50,8 +51,6 @@ def reference_params(config: ScenarioConfig, R_QC: np.ndarray) -> ReferenceGener
     if settings.alpha_0_from_camera:
         params = dataclasses.replace(params, alpha_0=float(camera_yaw_in_Q(R_QC)))
     if settings.pan_factors == "auto":
-        from analysis.yaw_loop import build_yaw_loop, response
-
         A_prime, phi_omega = response(build_yaw_loop(config), params.omega)
         params = dataclasses.replace(params, A_prime=A_prime, phi_omega=phi_omega)
     return params

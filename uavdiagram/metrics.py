@@ -9,6 +9,7 @@ import numpy as np
 from systems.flight_supervisor import AIRBORNE_MODES, FlightMode
 from systems.proximity_monitor import D_FLOOR, D_OBSTACLE, FLOOR_CONTACTS, OBSTACLE_CONTACTS
 from uavdiagram.signals import Signal, in_modes
+from uavdiagram.yaw_loop_model import build_yaw_loop, yaw_response
 
 
 def _rmse(error: np.ndarray) -> float:
@@ -97,11 +98,6 @@ def _obstacle_metrics(signals: dict[str, Signal], t: np.ndarray, d_true: np.ndar
 
 #: the pan frequency estimate has converged once within this relative error
 PAN_LOCK_TOLERANCE = 0.02
-#: an operator yaw-rate command above this [rad/s] is a turn (the hand model holds
-#: q_y = 0 to within ~0.5 mm, i.e. 0.007 rad/s)
-OPERATOR_TURN_RADPS = 0.05
-
-
 def _centred_mean(x: np.ndarray, n: int) -> np.ndarray:
     """Mean of x over the n samples centred on each (NaN where the window is incomplete)."""
     out = np.full(len(x), np.nan)
@@ -113,26 +109,25 @@ def _centred_mean(x: np.ndarray, n: int) -> np.ndarray:
     return out
 
 
+def operator_yaw(signals: dict[str, Signal], config, t: np.ndarray, flying: np.ndarray) -> np.ndarray:
+    """The yaw [rad, from the start's] the operator's own commands give: psi_dot_d (what
+    the supervisor passes while FLYING) through the linearised closed yaw loop
+    (``uavdiagram.yaw_loop_model``, the same linearisation as ``pan_factors: auto``)."""
+    psi_dot_d = signals["psi_dot_d"].at(t)[:, 0] * flying
+    return yaw_response(build_yaw_loop(config), t, psi_dot_d)
+
+
 def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.ndarray) -> dict:
-    """The pan compensator (Sec. VI-B) against ground truth (evaluation only): the
-    commanded pan frequency omega and the true pan displacement, the true yaw minus its
-    mean over one pan period centred on each sample (the centre of the oscillation).
-    ``pan_convergence_s``: from the start of the pan (entering FLYING) to the time the
-    estimate enters ``PAN_LOCK_TOLERANCE`` of omega, locked, and stays there for the
-    rest of the flying samples (inf if it never does); the other two over the flying
-    samples from one pan period after it (the band-pass settles in 1 / (zeta omega) and
-    psi_hat_s fades in after the lock); NaN when the flight ends before that. The
-    residual leaves out the samples whose centred period contains an operator turn
-    (psi_dot_d != 0): there the centred mean is not the centre of the oscillation (a
-    ramp's corner moves it by up to psi_dot_d T / 8, 18 deg at 0.4 rad/s)."""
-    generator = config.reference.generator
-    if not (generator.pan_scanning and "psi_hat_s" in signals and flying.any()):
-        return {}
-    omega = generator.omega
+    """The pan compensator's frequency tracking (Sec. VI-B) against the commanded omega,
+    ``flying`` the FLYING samples (the pan starts on entering FLYING).
+    ``pan_convergence_s``: from the pan's start to the time the estimate enters
+    ``PAN_LOCK_TOLERANCE`` of omega, locked, and stays there for the rest of the flying
+    samples (inf if it never does); ``pan_frequency_error_rel``: mean |omega_hat/omega - 1|
+    over the flying samples from one period after that (NaN if the flight ends first)."""
+    omega = config.reference.generator.omega
     omega_hat = signals["pan_omega_hat"].at(t)[:, 0]
     locked = signals["pan_locked"].at(t)[:, 0] > 0.5
     converged = flying & locked & (np.abs(omega_hat / omega - 1.0) < PAN_LOCK_TOLERANCE)
-    t_start = t[np.argmax(flying)]
     outside = np.flatnonzero(flying & ~converged)
     stays = converged.copy()
     if outside.size:
@@ -141,20 +136,51 @@ def _pan_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.n
         return {"pan_convergence_s": float("inf")}
     t_converged = t[np.argmax(stays)]
     after = flying & (t >= t_converged + 2 * np.pi / omega)
-    psi = np.unwrap(signals["true_euler"].at(t)[:, 2])
-    window = int(round(2 * np.pi / omega / np.mean(np.diff(t))))
-    displacement = psi - _centred_mean(psi, window)
-    whole_window = _centred_mean(flying.astype(float), window) > 1.0 - 1e-9
-    turning = np.abs(signals["psi_dot_d"].at(t)[:, 0]) > OPERATOR_TURN_RADPS
-    no_turn = _centred_mean(turning.astype(float), window) == 0.0
-    residual = (displacement - signals["psi_hat_s"].at(t)[:, 0])[after & whole_window & no_turn]
     return {
-        "pan_convergence_s": float(t_converged - t_start),
+        "pan_convergence_s": float(t_converged - t[np.argmax(flying)]),
         "pan_frequency_error_rel": float(np.mean(np.abs(omega_hat[after] / omega - 1.0)))
         if after.any() else float("nan"),
-        "operator_view_residual_yaw_deg": float(np.degrees(np.sqrt(np.mean(residual ** 2))))
-        if residual.size else float("nan"),
     }
+
+
+def _view_residual_metrics(signals: dict[str, Signal], config, t: np.ndarray, flying: np.ndarray,
+                           psi_operator: np.ndarray) -> dict:
+    """The operator view's yaw residual (Sec. VI-B, "an oscillation-free frame subject to
+    the operator commands only") against ground truth, over the flying samples from one
+    pan period after the compensator first locks (psi_hat_s fades in from the lock on),
+    turns included. The true pan displacement is the true yaw minus ``psi_operator`` (the
+    operator's part, :func:`operator_yaw`), less its mean over one pan period centred on
+    each sample (the slow drift the yaw-rate loop does not hold; samples within half a
+    period of the flight's ends have no centred period and are left out); the residual
+    is it minus psi_hat_s: its RMS, the 95th percentile of its magnitude, and
+    ``operator_view_residual_coverage``, the fraction of the flying time they cover
+    (0 with no lock)."""
+    omega = config.reference.generator.omega
+    locked = flying & (signals["pan_locked"].at(t)[:, 0] > 0.5)
+    if not locked.any():
+        return {"operator_view_residual_coverage": 0.0}
+    pan_yaw = np.unwrap(signals["true_euler"].at(t)[:, 2]) - psi_operator
+    window = int(round(2 * np.pi / omega / np.mean(np.diff(t))))
+    displacement = pan_yaw - _centred_mean(pan_yaw, window)
+    covered = (flying & (t >= t[np.argmax(locked)] + 2 * np.pi / omega)
+               & (_centred_mean(flying.astype(float), window) > 1.0 - 1e-9))
+    residual = np.abs(displacement - signals["psi_hat_s"].at(t)[:, 0])[covered]
+    if not residual.size:
+        return {"operator_view_residual_coverage": 0.0}
+    return {
+        "operator_view_residual_yaw_deg": float(np.degrees(np.sqrt(np.mean(residual ** 2)))),
+        "operator_view_residual_p95_deg": float(np.degrees(np.percentile(residual, 95))),
+        "operator_view_residual_coverage": float(np.count_nonzero(covered) / np.count_nonzero(flying)),
+    }
+
+
+def _compensator_metrics(signals: dict[str, Signal], config, t: np.ndarray) -> dict:
+    """Pan and operator-view metrics when the run pans and compensates (any operator)."""
+    flying = flying_mask(signals, t, 0.0)
+    if not (config.reference.generator.pan_scanning and "psi_hat_s" in signals and flying.any()):
+        return {}
+    return {**_pan_metrics(signals, config, t, flying),
+            **_view_residual_metrics(signals, config, t, flying, operator_yaw(signals, config, t, flying))}
 
 
 def _haptic_metrics(signals: dict[str, Signal]) -> dict:
@@ -259,7 +285,7 @@ def compute_metrics(signals: dict[str, Signal], wall_time_s: float, config) -> d
         "odometry_failures": int(signals["odometry_failures"].data[-1, 0])
         if "odometry_failures" in signals else 0,
         **obstacle,
-        **_pan_metrics(signals, config, t, flying),
+        **_compensator_metrics(signals, config, t),
         **_haptic_metrics(signals),
         **_failsafe_metrics(signals, config, t),
         **_no_data_metrics(signals, t, flying),
