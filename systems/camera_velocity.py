@@ -1,7 +1,8 @@
 """Quadrotor velocity from filtered camera poses (paper Sec. IV, eqs. 10-13).
 
 Pure functions; the RGB-D odometry block calls them after 1-euro filtering the poses
-(:mod:`systems.one_euro_filter`). Frames and rotations come from :mod:`systems.frames`.
+(:mod:`systems.one_euro_filter`). Frames and rotations come from :mod:`systems.frames`,
+eq. 13 (^H v_hat_Q = R_hat_Q^H ^Q v_hat_Q) is its ``v_H_from_v_Q``.
 
 Conventions (``R_AB`` is R_B^A, mapping B-coordinates into A-coordinates; ``p_AB`` is
 ^A p_B, the position of O_B expressed in A):
@@ -27,6 +28,7 @@ import math
 import numpy as np
 
 from systems import frames
+from systems.frames import v_H_from_v_Q  # eq. 13, with the filter's phi_hat, theta_hat
 
 
 def _check_delta_T(delta_T) -> None:
@@ -70,15 +72,6 @@ def v_Q_from_v_C(v_Ck, omega_Q, R_QC, p_QC) -> np.ndarray:
     """
     lever = np.cross(np.asarray(omega_Q), np.asarray(p_QC))
     return np.asarray(R_QC) @ np.asarray(v_Ck) - lever
-
-
-def v_H_from_v_Q(v_Q, phi, theta) -> np.ndarray:
-    """Eq. 13: ^H v_hat_Q = R_hat_Q^H ^Q v_hat_Q, R_hat_Q^H = R_y(theta_hat) R_x(phi_hat).
-
-    Delegates to :func:`systems.frames.v_H_from_v_Q`; phi, theta are the complementary
-    filter's estimates (Sec. IV) at step k.
-    """
-    return frames.v_H_from_v_Q(v_Q, phi, theta)
 
 
 def v_H_from_camera_poses(R_C0Ck, p_C0Ck, p_C0Ckm1, delta_T, omega_Q, phi, theta,

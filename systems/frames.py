@@ -135,7 +135,8 @@ def v_W_from_v_H(v_H, psi) -> np.ndarray:
 
 
 def v_H_from_v_Q(v_Q, phi, theta) -> np.ndarray:
-    """^H v = R_Q^H ^Q v (eq. 13)."""
+    """^H v = R_Q^H ^Q v, R_Q^H = R_y(theta) R_x(phi) (eq. 13 with the estimates
+    phi_hat, theta_hat)."""
     return R_HQ(phi, theta) @ np.asarray(v_Q)
 
 

@@ -329,12 +329,18 @@ def allowed_approach_speed(d, params: ObstacleAvoidanceParams):
     return np.maximum(params.gain_per_s * (d - params.d_safe_m), -params.max_retreat_speed_mps)
 
 
+def smoothstep(x):
+    """The C1 smoothstep S(x) = s^2 (3 - 2 s), s = x clipped to [0, 1], of (A0) and (A3).
+    Floats or (AutoDiffXd) arrays."""
+    s = np.minimum(np.maximum(x, 0.0), 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
 def range_fade(d, params: ObstacleAvoidanceParams):
     """f(d) of (A3): 1 for d <= range - fade_width, C1 smoothstep to 0 at the range."""
     if params.fade_width_m == 0:
         return np.where(_values(d) < params.range_m, 1.0, 0.0)
-    s = np.minimum(np.maximum((params.range_m - d) / params.fade_width_m, 0.0), 1.0)
-    return s * s * (3.0 - 2.0 * s)
+    return smoothstep((params.range_m - d) / params.fade_width_m)
 
 
 def vertical_band(p, params: ObstacleAvoidanceParams):
@@ -349,8 +355,7 @@ def vertical_band(p, params: ObstacleAvoidanceParams):
     if w == 0:
         scale = np.where(np.abs(_values(z)) > b, 1.0, 0.0)
     else:
-        s = np.minimum(np.maximum((np.abs(z) - b) / w, 0.0), 1.0)
-        scale = s * s * (3.0 - 2.0 * s)
+        scale = smoothstep((np.abs(z) - b) / w)
     return np.column_stack([p[:, 0], p[:, 1], z * scale])
 
 

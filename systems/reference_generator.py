@@ -6,8 +6,11 @@ Sec. III, eqs. 2-8).
     psi_dot_s = A sin(omega t)                                                  (4)
     psi_bar_s = -A'_omega (A / omega) cos(omega t + phi_omega)                  (5*)
     alpha     = alpha_0 - psi_bar_s,   alpha_0 = atan2(r21, r11) of R_C^Q       (6*)
-    ^H v_r   = ^H v_d + ^H v_o                                                   (7)
     psi_dot_r = psi_dot_d + psi_dot_s                                           (8)
+
+Eq. 7, ^H v_r = ^H v_d + ^H v_o, is not here: the obstacle avoidance's v_o is added to
+this block's v_d by a Drake ``Adder`` where the avoidance is wired
+(``uavdiagram/obstacles.py``); without avoidance v_r = v_d.
 
 Frames: q = (q_x forward, q_y right, q_z down) is the handle position in the haptic
 frame D (NED, origin at the handle's rest point) [m]; ^H v is in the horizontal frame H
@@ -54,17 +57,16 @@ Rate and latency
 ----------------
 ``period_s = 0`` (default): no state; every output is a direct-feedthrough function of
 the inputs and the context time. The tracker (500 Hz, outputs from its state) samples
-v_r and psi_dot_r at its own update instants, so the reference it uses at t_k is the
-one of q_k, v_o(t_k) and t_k: zero added latency, as in a 500 Hz controller that
-maps the handle and runs the PID in the same tick. No algebraic loop: q comes from the
-haptic device's discrete state (eq. 1 stepped at the same 500 Hz) and v_o from the
-obstacle-avoidance state, and nothing downstream feeds back into q within a step (the
-haptic feedback's tau enters the device's next step). Being stateless also keeps an
+v_d and psi_dot_r at its own update instants, so the reference it uses at t_k is the
+one of q_k and t_k: zero added latency, as in a 500 Hz controller that maps the handle
+and runs the PID in the same tick. No algebraic loop: q comes from the haptic device's
+discrete state (eq. 1 stepped at the same 500 Hz), and nothing downstream feeds back
+into q within a step (the haptic feedback's tau enters the device's next step). Being stateless also keeps an
 analysis diagram of the tracker plus this block at one discrete group, as Drake's
 ``Linearize`` requires. Prerequisites are declared per port: alpha, psi_bar_s,
 psi_dot_s and psi_bar_s_dot depend on time and the optional ``pan_gate`` only, computed
-once per (time, gate) in one cache entry that the other ports read; v_r on q, v_o, gate
-and time; psi_dot_r on q, gate and time. Every input changes only at the 500 Hz steps,
+once per (time, gate) in one cache entry that the other ports read; v_d on q, gate and
+time; psi_dot_r on q, gate and time. Every input changes only at the 500 Hz steps,
 so each port is computed at most once per step.
 
 ``period_s > 0``: a sampled block (e.g. 0.002, the tracker's 500 Hz): every period the
@@ -73,11 +75,10 @@ outputs come from that state. A tracker updating at the same instants reads the
 previous sample: one period (2 ms) of added latency, i.e. a phase lag of
 omega * period_s (0.002 rad at 1 rad/s) of the pan-scanning.
 
-Bad input: a non-finite q is replaced by the rest position (q = 0: hover, no turn) and
-a non-finite v_o by zero; the ``input_fault`` output reports it (bit 1: q, bit 2:
-v_o). Each handle coordinate is clipped to +-``handle_limit_m`` (the device workspace),
-so the command never exceeds k_v handle_limit_m per axis. ``v_o`` may stay unconnected
-(zero) until the obstacle avoidance exists.
+Bad input: a non-finite q is replaced by the rest position (q = 0: hover, no turn); the
+``input_fault`` output reports it (bit 1). Each handle coordinate is clipped to
++-``handle_limit_m`` (the device workspace), so the command never exceeds
+k_v handle_limit_m per axis.
 
 The system is a ``TemplateSystem`` with AutoDiff-safe maths (``systems/scalar_math``),
 so Drake's ``Linearize`` applies; with pan-scanning on the block is time-varying and
@@ -118,11 +119,11 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 from systems.frames import camera_yaw_in_Q
 from systems.scalar_math import clip, is_finite, math_for, require_finite_numbers
 
-#: Bits of the ``input_fault`` output: which inputs were non-finite and replaced.
-FAULT_Q, FAULT_V_O = 1, 2
+#: Bit of the ``input_fault`` output: the handle position was non-finite and replaced.
+FAULT_Q = 1
 
 #: Output ports and sizes, in the order of the stored vector (sampled mode).
-_OUTPUTS = (("v_r", 3), ("psi_dot_r", 1), ("alpha", 1), ("psi_bar_s", 1), ("psi_dot_s", 1),
+_OUTPUTS = (("v_d", 3), ("psi_dot_r", 1), ("alpha", 1), ("psi_bar_s", 1), ("psi_dot_s", 1),
             ("psi_bar_s_dot", 1), ("input_fault", 1), ("psi_dot_d", 1))
 
 #: The pan-scanning ports (eqs. 4-6), in the order of :meth:`ReferenceGenerator.pan`.
@@ -268,10 +269,9 @@ def ReferenceGenerator_(T):
             name: ReferenceGenerator
             input_ports:
             - q
-            - v_o
             - pan_gate
             output_ports:
-            - v_r
+            - v_d
             - psi_dot_r
             - alpha
             - psi_bar_s
@@ -280,14 +280,14 @@ def ReferenceGenerator_(T):
             - input_fault
             - psi_dot_d
 
-        ``q``: handle position in D (NED, origin at rest) [m]; ``v_o``: obstacle-avoidance
-        velocity ^H v_o [m/s] (optional: unconnected means zero). ``v_r``: ^H v_r of eq. 7
-        [m/s]; ``psi_dot_r``: eq. 8 [rad/s]; ``alpha``: eq. 6 [rad]; ``psi_bar_s``: the
+        ``q``: handle position in D (NED, origin at rest) [m]; ``pan_gate`` (optional,
+        unconnected means 1): the supervisor's fade of the pan terms. ``v_d``: ^H v_d of
+        eq. 2 [m/s]; ``psi_dot_r``: eq. 8 [rad/s]; ``alpha``: eq. 6 [rad]; ``psi_bar_s``: the
         predicted yaw oscillation of eq. 5 [rad]; ``psi_dot_s``: the carrier of eq. 4
         [rad/s]; ``psi_bar_s_dot``: d psi_bar_s / dt = A'_omega A sin(omega t + phi_omega),
         the pan-scanning part of the yaw rate the vehicle actually flies, used by eq. 17
-        [rad/s]; ``input_fault``: FAULT_Q (1) + FAULT_V_O (2) for non-finite inputs
-        replaced by zero; ``psi_dot_d``: the operator's yaw-rate command of eq. 3 [rad/s]
+        [rad/s]; ``input_fault``: FAULT_Q (1) for a non-finite q replaced by the rest
+        position; ``psi_dot_d``: the operator's yaw-rate command of eq. 3 [rad/s]
         (psi_dot_r without the pan). Direct feedthrough if ``period_s`` is 0, else outputs from the
         discrete state (see the module docstring).
         """
@@ -299,10 +299,9 @@ def ReferenceGenerator_(T):
             self.params = params
             self._math = math_for(T)
             self._q = self.DeclareVectorInputPort("q", 3)
-            self._v_o = self.DeclareVectorInputPort("v_o", 3)
             self._pan_gate = self.DeclareVectorInputPort("pan_gate", 1)
             if params.period_s > 0:
-                initial = self._compute(self.pan(0.0), [0.0] * 3, [0.0] * 3, 0)
+                initial = self._compute(self.pan(0.0), [0.0] * 3, 0)
                 self.DeclareDiscreteState(np.array(initial, dtype=float))
                 self.DeclarePeriodicDiscreteUpdateEvent(params.period_s, 0.0, self._update)
                 self._declare_sampled_outputs()
@@ -330,10 +329,10 @@ def ReferenceGenerator_(T):
                 "pan-scanning terms (eqs. 4-6)",
                 ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_pan),
                 prerequisites_of_calc={self.time_ticket(), self._pan_gate.ticket()})
-            pan, q, v_o = self._pan_cache.ticket(), self._q.ticket(), self._v_o.ticket()
-            ports = {"v_r": (self._v_r_now, {pan, q, v_o}),
+            pan, q = self._pan_cache.ticket(), self._q.ticket()
+            ports = {"v_d": (self._v_d_now, {pan, q}),
                      "psi_dot_r": (self._psi_dot_r_now, {pan, q}),
-                     "input_fault": (self._fault_now, {q, v_o}),
+                     "input_fault": (self._fault_now, {q}),
                      "psi_dot_d": (self._psi_dot_d_now, {q})}
             for k, name in enumerate(_PAN):
                 ports[name] = (lambda context, k=k: self._pan_cache.Eval(context)[k:k + 1], {pan})
@@ -356,11 +355,10 @@ def ReferenceGenerator_(T):
             alpha = self.params.alpha_0 - psi_bar_s                      # (6), see docstring
             return [alpha, psi_bar_s, psi_dot_s, psi_bar_s_dot]
 
-        def _v_r(self, q, alpha, v_o) -> list:
-            """^H v_r of eq. 7: v_d of eq. 2 (clipped handle q) plus v_o."""
+        def _v_d(self, q, alpha) -> list:
+            """^H v_d of eq. 2 (clipped handle q)."""
             k_v, fn = self.params.k_v, self._math
-            v_d = [k_v * q[0] * fn.cos(alpha), k_v * q[0] * fn.sin(alpha), k_v * q[2]]  # (2)
-            return [v_d[i] + v_o[i] for i in range(3)]                   # (7)
+            return [k_v * q[0] * fn.cos(alpha), k_v * q[0] * fn.sin(alpha), k_v * q[2]]  # (2)
 
         def _psi_dot_d(self, q):
             """psi_dot_d of eq. 3 (clipped handle q)."""
@@ -370,9 +368,9 @@ def ReferenceGenerator_(T):
             """psi_dot_r of eq. 8 (clipped handle q)."""
             return self._psi_dot_d(q) + psi_dot_s
 
-        def _compute(self, pan, q, v_o, fault):
+        def _compute(self, pan, q, fault):
             """The stored vector (order of ``_OUTPUTS``) from the pan terms and the inputs."""
-            return (self._v_r(q, pan[0], v_o) + [self._psi_dot_r(q, pan[2])] + pan
+            return (self._v_d(q, pan[0]) + [self._psi_dot_r(q, pan[2])] + pan
                     + [0.0 * pan[0] + float(fault), self._psi_dot_d(q)])
 
         # -- inputs ------------------------------------------------------------------------
@@ -389,23 +387,14 @@ def ReferenceGenerator_(T):
             lim = self.params.handle_limit_m
             return [clip(qi, -lim, lim) for qi in q], 0
 
-        def _read_v_o(self, context):
-            """(v_o, FAULT_V_O or 0); unconnected or non-finite is zero."""
-            if not self._v_o.HasValue(context):
-                return [0.0, 0.0, 0.0], 0
-            v_o = self._v_o.Eval(context).tolist()
-            if not is_finite(v_o):
-                return [0.0, 0.0, 0.0], FAULT_V_O
-            return v_o, 0
-
         # -- feedthrough ports and the sampled update --------------------------------------
 
         def _calc_pan(self, context, value):
             value.set_value(self.pan(context.get_time(), self._gate(context)))
 
-        def _v_r_now(self, context):
+        def _v_d_now(self, context):
             alpha = self._pan_cache.Eval(context)[0]
-            return self._v_r(self._read_q(context)[0], alpha, self._read_v_o(context)[0])
+            return self._v_d(self._read_q(context)[0], alpha)
 
         def _psi_dot_r_now(self, context):
             psi_dot_s = self._pan_cache.Eval(context)[2]
@@ -415,13 +404,12 @@ def ReferenceGenerator_(T):
             return [self._psi_dot_d(self._read_q(context)[0])]
 
         def _fault_now(self, context):
-            fault = self._read_q(context)[1] | self._read_v_o(context)[1]
-            return [0.0 * context.get_time() + float(fault)]
+            return [0.0 * context.get_time() + float(self._read_q(context)[1])]
 
         def _update(self, context, discrete_state):
-            (q, fault_q), (v_o, fault_v_o) = self._read_q(context), self._read_v_o(context)
+            q, fault = self._read_q(context)
             pan = self.pan(context.get_time(), self._gate(context))
-            discrete_state.set_value(np.array(self._compute(pan, q, v_o, fault_q | fault_v_o)))
+            discrete_state.set_value(np.array(self._compute(pan, q, fault)))
 
     return Impl
 

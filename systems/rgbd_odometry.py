@@ -84,10 +84,10 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from systems.camera_velocity import (v_C_from_v_Q, v_Ck_from_camera_poses, v_H_from_camera_poses,
-                                     v_H_from_v_Q, v_Q_from_v_C, yaw_change_from_camera_poses)
+                                     v_Q_from_v_C, yaw_change_from_camera_poses)
 from systems.dense_odometry import DenseOdometryParams, estimate_motion_prepared, prepare_frame
 from systems.depth_alignment import DepthAlignmentParams, depth_usable, estimate_motion_depth
-from systems.frames import rotate_z, so3_exp, v_Q_from_v_H
+from systems.frames import rotate_z, so3_exp, v_H_from_v_Q, v_Q_from_v_H
 from systems.inertial_aiding import drag_aided, drag_offset, drag_velocity, floor_aided
 from systems.one_euro_filter import OneEuroParams, one_euro_rotation, one_euro_vector
 from systems.shared_value import SharedValue

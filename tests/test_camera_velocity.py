@@ -21,7 +21,8 @@ from scipy.linalg import expm
 
 from systems import frames as F
 from systems.camera_velocity import (yaw_change_from_camera_poses, v_C_from_v_Q, v_Ck_from_camera_poses,
-                                     v_H_from_camera_poses, v_H_from_v_Q, v_Q_from_v_C)
+                                     v_H_from_camera_poses, v_Q_from_v_C)
+from systems.frames import v_H_from_v_Q
 
 DEG = math.pi / 180.0
 PHI, THETA, PSI = 5.0 * DEG, -3.0 * DEG, 20.0 * DEG  # attitude of Q at step k

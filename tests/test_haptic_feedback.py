@@ -104,16 +104,16 @@ def _reference(params, q, t):
     context.SetTime(t)
     generator.GetInputPort("q").FixValue(context, np.asarray(q, dtype=float))
     return {name: generator.GetOutputPort(name).Eval(context).copy()
-            for name in ("v_r", "psi_dot_r", "alpha", "psi_bar_s_dot")}
+            for name in ("v_d", "psi_dot_r", "alpha", "psi_bar_s_dot")}
 
 
 @pytest.mark.parametrize("t", [0.0, 0.8, 2.1, 4.4])
 def test_cue_is_zero_when_the_vehicle_flies_exactly_the_command_with_pan_scanning(t):
     q = np.array([0.04, -0.02, 0.015])
-    # Perfect yaw loop (A' = 1, phi = 0): the vehicle flies v_r and psi_dot_r exactly.
+    # Perfect yaw loop (A' = 1, phi = 0): the vehicle flies v_d and psi_dot_r exactly.
     ref = _reference(ReferenceGeneratorParams(), q, t)
     assert abs(ref["psi_dot_r"][0] + K_PSI * q[1]) > 0.01 or t == 0.0  # the pan is on
-    out = _outputs(q=q, v_hat=ref["v_r"], psi_dot_hat=ref["psi_dot_r"], alpha=ref["alpha"],
+    out = _outputs(q=q, v_hat=ref["v_d"], psi_dot_hat=ref["psi_dot_r"], alpha=ref["alpha"],
                    psi_bar_s_dot=ref["psi_bar_s_dot"])
     np.testing.assert_allclose(out["q_tilde"], q, atol=1e-15)
     np.testing.assert_allclose(out["tau"], -K_F * q, atol=1e-12)
@@ -122,7 +122,7 @@ def test_cue_is_zero_when_the_vehicle_flies_exactly_the_command_with_pan_scannin
     A_prime, phi = first_order_pan_factors(1.0, 0.4)
     ref = _reference(ReferenceGeneratorParams(A_prime=A_prime, phi_omega=phi), q, t)
     flown = -K_PSI * q[1] + A_prime * 0.5 * math.sin(t + phi)
-    out = _outputs(q=q, v_hat=ref["v_r"], psi_dot_hat=flown, alpha=ref["alpha"],
+    out = _outputs(q=q, v_hat=ref["v_d"], psi_dot_hat=flown, alpha=ref["alpha"],
                    psi_bar_s_dot=ref["psi_bar_s_dot"])
     np.testing.assert_allclose(out["q_tilde"], q, atol=1e-15)
 

@@ -12,7 +12,7 @@ from pydrake.systems.primitives import Linearize
 
 from systems.obstacle_avoidance import (ObstacleAvoidance, ObstacleAvoidanceParams,
                                         allowed_approach_speed, avoidance_velocity,
-                                        range_fade, vertical_band)
+                                        range_fade, smoothstep, vertical_band)
 
 P = ObstacleAvoidanceParams()  # d_safe 0.45 m, k 1 1/s, range 1.6 m, fade 0.15 m
 DIRECTION = np.array([1.0, 2.0, -2.0]) / 3.0  # an arbitrary unit vector in H
@@ -102,6 +102,13 @@ def test_fade_near_the_range_is_a_smoothstep():
     np.testing.assert_allclose(v_o_of(d * DIRECTION, v_d), -0.5 * excess * DIRECTION, atol=1e-12)
     assert range_fade(P.range_m - P.fade_width_m, P) == 1.0
     assert range_fade(P.range_m, P) == 0.0
+
+
+def test_smoothstep_by_hand():
+    """S(x) = s^2 (3 - 2 s), s = x clipped to [0, 1]: S(1/4) = 5/32, S(1/2) = 1/2, 0 below
+    0 and 1 above 1, elementwise on arrays (the one smoothstep of (A0) and (A3))."""
+    np.testing.assert_allclose(smoothstep(np.array([-1.0, 0.0, 0.25, 0.5, 1.0, 2.0])),
+                               [0.0, 0.0, 5 / 32, 0.5, 1.0, 1.0])
 
 
 # -- many points --------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Reference generator (paper Sec. III, eqs. 2-8): hand-computed values per equation,
+"""Reference generator (paper Sec. III, eqs. 2-6, 8; eq. 7 is the Adder where the
+avoidance is wired, tested in test_obstacle_wiring.py): hand-computed values per equation,
 the operator-facing signs, pan-scanning through a simulated first-order yaw loop (the
 sign of eqs. 5-6), the A'_omega / phi_omega helpers, rates, bad input, linearisation."""
 
@@ -13,49 +14,47 @@ from pydrake.systems.primitives import ConstantVectorSource, Linearize, LinearSy
 
 from systems.frames import R_QC
 from systems.reference_generator import (
-    FAULT_Q, FAULT_V_O, ReferenceGenerator, ReferenceGeneratorParams, alpha_0_from_mounting,
+    FAULT_Q, ReferenceGenerator, ReferenceGeneratorParams, alpha_0_from_mounting,
     first_order_pan_factors, first_order_time_constant, pan_factors_from_response,
     phase_from_time_shift)
 
 K_V = K_PSI = 13.3
-OUTPUTS = ("v_r", "psi_dot_r", "alpha", "psi_bar_s", "psi_dot_s", "psi_bar_s_dot", "input_fault", "psi_dot_d")
+OUTPUTS = ("v_d", "psi_dot_r", "alpha", "psi_bar_s", "psi_dot_s", "psi_bar_s_dot", "input_fault", "psi_dot_d")
 
 
-def _evaluate(params, q=(0, 0, 0), v_o=None, t=0.0):
+def _evaluate(params, q=(0, 0, 0), t=0.0):
     system = ReferenceGenerator(params)
     context = system.CreateDefaultContext()
     context.SetTime(t)
     system.GetInputPort("q").FixValue(context, np.asarray(q, dtype=float))
-    if v_o is not None:
-        system.GetInputPort("v_o").FixValue(context, np.asarray(v_o, dtype=float))
     return {name: system.GetOutputPort(name).Eval(context).copy() for name in OUTPUTS}
 
 
 PAN_OFF = ReferenceGeneratorParams(pan_scanning=False)
 
 
-# -- eqs. 2, 3, 7, 8: the command map and its signs -------------------------------------
+# -- eqs. 2, 3, 8: the command map and its signs -------------------------------------
 
 def test_eq2_handle_forward_moves_along_alpha_in_H():
     out = _evaluate(PAN_OFF, q=(0.03, 0.0, 0.0))
     a = math.pi / 4  # default alpha_0: camera 45 deg to the right
-    np.testing.assert_allclose(out["v_r"], [K_V * 0.03 * math.cos(a), K_V * 0.03 * math.sin(a), 0.0])
-    assert out["v_r"][0] > 0 and out["v_r"][1] > 0  # forward-right in H (NED: y right)
-    np.testing.assert_allclose(_evaluate(PAN_OFF, q=(-0.03, 0, 0))["v_r"], -out["v_r"])
-    # No command perpendicular to alpha (Sec. III): v_r is parallel to (cos a, sin a).
-    assert out["v_r"][0] * math.sin(a) - out["v_r"][1] * math.cos(a) == pytest.approx(0.0)
+    np.testing.assert_allclose(out["v_d"], [K_V * 0.03 * math.cos(a), K_V * 0.03 * math.sin(a), 0.0])
+    assert out["v_d"][0] > 0 and out["v_d"][1] > 0  # forward-right in H (NED: y right)
+    np.testing.assert_allclose(_evaluate(PAN_OFF, q=(-0.03, 0, 0))["v_d"], -out["v_d"])
+    # No command perpendicular to alpha (Sec. III): v_d is parallel to (cos a, sin a).
+    assert out["v_d"][0] * math.sin(a) - out["v_d"][1] * math.cos(a) == pytest.approx(0.0)
 
 
 def test_eq2_handle_up_climbs():
     out = _evaluate(PAN_OFF, q=(0.0, 0.0, -0.02))  # up is -z in D (NED)
-    np.testing.assert_allclose(out["v_r"], [0.0, 0.0, -K_V * 0.02])  # climb: v_z < 0 (NED)
+    np.testing.assert_allclose(out["v_d"], [0.0, 0.0, -K_V * 0.02])  # climb: v_z < 0 (NED)
 
 
 def test_eq3_handle_right_turns_the_nose_left_as_printed():
     out = _evaluate(PAN_OFF, q=(0.0, 0.02, 0.0))
     # psi_dot_d = -k_psi q_y < 0: with psi > 0 = nose right (NED), the nose turns LEFT.
     assert out["psi_dot_r"][0] == pytest.approx(-K_PSI * 0.02)
-    np.testing.assert_allclose(out["v_r"], 0.0)
+    np.testing.assert_allclose(out["v_d"], 0.0)
     # A negative k_psi gives handle right -> turn right.
     flipped = ReferenceGeneratorParams(pan_scanning=False, k_psi=-K_PSI)
     assert _evaluate(flipped, q=(0.0, 0.02, 0.0))["psi_dot_r"][0] == pytest.approx(K_PSI * 0.02)
@@ -63,16 +62,9 @@ def test_eq3_handle_right_turns_the_nose_left_as_printed():
 
 def test_full_workspace_maps_to_about_one_mps_and_one_radps():
     out = _evaluate(PAN_OFF, q=(0.075, -0.075, -0.075))
-    assert np.hypot(out["v_r"][0], out["v_r"][1]) == pytest.approx(1.0, abs=0.01)
-    assert out["v_r"][2] == pytest.approx(-1.0, abs=0.01)
+    assert np.hypot(out["v_d"][0], out["v_d"][1]) == pytest.approx(1.0, abs=0.01)
+    assert out["v_d"][2] == pytest.approx(-1.0, abs=0.01)
     assert out["psi_dot_r"][0] == pytest.approx(1.0, abs=0.01)
-
-
-def test_eq7_adds_the_obstacle_velocity_and_v_o_defaults_to_zero():
-    q = (0.02, 0.0, 0.01)
-    alone = _evaluate(PAN_OFF, q=q)["v_r"]
-    with_v_o = _evaluate(PAN_OFF, q=q, v_o=(-0.2, 0.1, 0.05))["v_r"]
-    np.testing.assert_allclose(with_v_o, alone + [-0.2, 0.1, 0.05])
 
 
 # -- eqs. 4-6, 8 with pan-scanning ------------------------------------------------------
@@ -80,8 +72,8 @@ def test_eq7_adds_the_obstacle_velocity_and_v_o_defaults_to_zero():
 def test_eqs_4_to_8_hand_values_at_one_instant():
     A, w, Ap, phi, a0, t = 0.5, 1.0, 0.8, -0.2, 0.7, 1.3
     params = ReferenceGeneratorParams(A=A, omega=w, A_prime=Ap, phi_omega=phi, alpha_0=a0)
-    q, v_o = (0.04, 0.01, -0.02), (0.1, -0.05, 0.0)
-    out = _evaluate(params, q=q, v_o=v_o, t=t)
+    q = (0.04, 0.01, -0.02)
+    out = _evaluate(params, q=q, t=t)
     psi_dot_s = A * math.sin(w * t)                            # (4)
     psi_bar_s = -Ap * A / w * math.cos(w * t + phi)            # (5) with the derived sign
     alpha = a0 - psi_bar_s                                     # (6) with the derived sign
@@ -92,7 +84,7 @@ def test_eqs_4_to_8_hand_values_at_one_instant():
     # alpha is the number the paper's literal (5)+(6) give: the two printed signs cancel.
     assert out["alpha"][0] == pytest.approx(a0 + Ap * A / w * math.cos(w * t + phi))
     v_d = K_V * np.array([q[0] * math.cos(alpha), q[0] * math.sin(alpha), q[2]])  # (2)
-    np.testing.assert_allclose(out["v_r"], v_d + v_o)                              # (7)
+    np.testing.assert_allclose(out["v_d"], v_d)
     assert out["psi_dot_r"][0] == pytest.approx(-K_PSI * q[1] + psi_dot_s)         # (8)
     assert out["psi_dot_d"][0] == pytest.approx(-K_PSI * q[1])                     # (3)
     assert out["input_fault"][0] == 0
@@ -222,13 +214,11 @@ def test_telekyb_numbers_against_first_order_loops():
 
 def test_direct_feedthrough_only_where_the_equations_need_it():
     system = ReferenceGenerator(ReferenceGeneratorParams())
-    q, v_o = system.GetInputPort("q").get_index(), system.GetInputPort("v_o").get_index()
-    feeds = {name: (system.HasDirectFeedthrough(q, system.GetOutputPort(name).get_index()),
-                    system.HasDirectFeedthrough(v_o, system.GetOutputPort(name).get_index()))
-             for name in OUTPUTS}
-    assert feeds["v_r"] == (True, True) and feeds["psi_dot_r"] == (True, False)
+    q = system.GetInputPort("q").get_index()
+    feeds = {name: system.HasDirectFeedthrough(q, system.GetOutputPort(name).get_index()) for name in OUTPUTS}
+    assert feeds["v_d"] and feeds["psi_dot_r"]
     for name in ("alpha", "psi_bar_s", "psi_dot_s", "psi_bar_s_dot"):
-        assert feeds[name] == (False, False)
+        assert not feeds[name]
     # The time-only ports evaluate with q unconnected.
     context = system.CreateDefaultContext()
     context.SetTime(2.0)
@@ -258,7 +248,7 @@ def test_sampled_mode_holds_the_last_sample_and_has_no_feedthrough():
     context = system.CreateDefaultContext()
     system.GetInputPort("q").FixValue(context, [0.03, 0.01, 0.0])
     # Before the first update: the rest-handle values at t = 0.
-    assert system.GetOutputPort("v_r").Eval(context)[0] == 0.0
+    assert system.GetOutputPort("v_d").Eval(context)[0] == 0.0
     context.SetTime(1.0)
     context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context).value())
     context.SetTime(1.0015)  # within the period: the sample of t = 1.0 is held
@@ -268,17 +258,16 @@ def test_sampled_mode_holds_the_last_sample_and_has_no_feedthrough():
 
 
 def test_non_finite_inputs_fall_back_and_are_reported():
-    out = _evaluate(PAN_OFF, q=(np.nan, 0.0, 0.0), v_o=(0.1, 0.0, 0.0))
-    np.testing.assert_allclose(out["v_r"], [0.1, 0.0, 0.0])  # handle at rest + v_o
+    out = _evaluate(PAN_OFF, q=(np.nan, 0.0, 0.0))
+    np.testing.assert_allclose(out["v_d"], [0.0, 0.0, 0.0])  # the handle at rest
     assert out["psi_dot_r"][0] == 0.0 and out["input_fault"][0] == FAULT_Q
-    out = _evaluate(PAN_OFF, q=(0.02, 0.0, 0.0), v_o=(np.inf, 0.0, 0.0))
-    assert np.all(np.isfinite(out["v_r"])) and out["input_fault"][0] == FAULT_V_O
+    assert _evaluate(PAN_OFF, q=(0.02, 0.0, 0.0))["input_fault"][0] == 0
 
 
 def test_handle_is_clipped_to_the_workspace():
     out = _evaluate(PAN_OFF, q=(0.2, -0.3, 0.1))
     a = math.pi / 4
-    np.testing.assert_allclose(out["v_r"], K_V * 0.075 * np.array([math.cos(a), math.sin(a), 1.0]))
+    np.testing.assert_allclose(out["v_d"], K_V * 0.075 * np.array([math.cos(a), math.sin(a), 1.0]))
     assert out["psi_dot_r"][0] == pytest.approx(K_PSI * 0.075)
 
 
@@ -306,7 +295,7 @@ def test_linearisable_at_a_fixed_time(pan_scanning):
     alpha = system.GetOutputPort("alpha").Eval(context)[0]
     q_index = system.GetInputPort("q").get_index()
     linear = Linearize(system, context, input_port_index=q_index,
-                       output_port_index=system.GetOutputPort("v_r").get_index())
+                       output_port_index=system.GetOutputPort("v_d").get_index())
     assert linear.num_states() == 0
     np.testing.assert_allclose(linear.D(), K_V * np.array([[math.cos(alpha), 0, 0],
                                                            [math.sin(alpha), 0, 0], [0, 0, 1]]))

@@ -55,7 +55,9 @@ def main(argv=None) -> int:
         print(f"uavdiagram: {err}", file=sys.stderr)
         return 2
     if args.command == "config":
-        print(yaml_dump_typed(config), end="")
+        from uavdiagram.resolve import resolve
+
+        print(yaml_dump_typed(resolve(config)), end="")
         return 0
     if args.command == "analyze":
         from analysis.yaw_loop import run_yaw_analysis

@@ -127,8 +127,8 @@ class ReferenceConfig:
     generator: ReferenceGeneratorParams = field(default_factory=ReferenceGeneratorParams)
     pan_factors: str = "auto"
     """'auto': A'_omega and phi_omega of eq. 5 from the linearised yaw loop of this
-    scenario's tracker and vehicle at generator.omega, computed when the diagram is
-    built (analysis/yaw_loop.py); 'config': generator.A_prime, generator.phi_omega."""
+    scenario's tracker and vehicle at generator.omega, computed by ``uavdiagram.resolve``
+    before the diagram is built; 'config': generator.A_prime, generator.phi_omega."""
     alpha_0_from_camera: bool = True
     """True: alpha_0 of eq. 6 is the camera's yaw in Q from the configured mounting
     (frames.camera_yaw_in_Q); False: generator.alpha_0 as given."""

@@ -12,7 +12,6 @@ the ``ideal`` velocity source).
 """
 
 
-import dataclasses
 import logging
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,7 +30,7 @@ from pydrake.systems.sensors import RgbdSensor
 from systems.attitude_filter import ground_alignment_remaining
 from systems.command_pan_scanning import CommandPanScanning
 from systems.depth_noise import DepthNoiseModel
-from systems.flight_supervisor import FlightSupervisor, SupervisorParams
+from systems.flight_supervisor import FlightSupervisor
 from systems.imu_preintegration import ImuPreintegration
 from systems.proximity_monitor import ProximityMonitor
 from systems.rgbd_odometry import RgbdOdometry
@@ -39,10 +38,11 @@ from systems.velocity_script import VelocityScript
 from uavdiagram.config import ScenarioConfig
 from uavdiagram.flight_core import (VelocitySource, add_ideal_velocity_source, add_onboard_estimation,
                                     add_tracker)
-from uavdiagram.haptic_operator import add_haptic_operator, reference_params
+from uavdiagram.haptic_operator import add_haptic_operator
 from uavdiagram.live_map import LiveMapParticles
 from uavdiagram.obstacles import add_obstacle_avoidance
 from uavdiagram.rendering import add_render_engine
+from uavdiagram.resolve import resolve
 from uavdiagram.vehicle import Vehicle, add_actuation_and_imu, load_vehicle, set_initial_pose
 from uavdiagram.visual_feedback import add_visual_feedback
 from uavdiagram.wiring import LoggedSignal, Wiring
@@ -98,8 +98,10 @@ def _xyz(prefix: str) -> list[str]:
 
 def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = None,
                              video_dir: Path | None = None) -> SimulationDiagram:
-    """Assembles the closed-loop diagram of ``config`` (camera and Meshcat optional; with
-    ``video_dir`` and ``output.operator_video``, the operator view's video is written there)."""
+    """Assembles the closed-loop diagram of ``config``, resolved first (``resolve``: the
+    returned ``config`` is the resolved one); camera and Meshcat optional; with
+    ``video_dir`` and ``output.operator_video``, the operator view's video is written there."""
+    config = resolve(config)
     builder = DiagramBuilder()
     w = Wiring(builder, config)
     plant, scene_graph = AddMultibodyPlant(config.plant, builder)
@@ -109,7 +111,7 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     vehicle = add_actuation_and_imu(builder, plant, model, config.vehicle, config.imu.period_s, R_QC, p_QC)
     body_state = plant.get_state_output_port(model)
 
-    supervisor = w.add("supervisor", FlightSupervisor(supervisor_params(config)))
+    supervisor = w.add("supervisor", FlightSupervisor(config.supervisor))
     _warn_if_take_off_before_alignment(config)
     onboard = add_onboard_estimation(w, vehicle, supervisor.GetOutputPort("enable"))
     imu, attitude = onboard.imu, onboard.attitude
@@ -225,21 +227,12 @@ def _add_velocity_source(w: Wiring, camera: _Camera, vehicle: Vehicle, onboard) 
     return add_ideal_velocity_source(w, vehicle)
 
 
-def supervisor_params(config: ScenarioConfig) -> SupervisorParams:
-    """The supervisor's parameters, ``pan_ramp_s`` None resolved to one pan period
-    2 pi / omega when the vehicle pans (any operator; a step otherwise)."""
-    params, generator = config.supervisor, config.reference.generator
-    if params.pan_ramp_s is None and generator.pan_scanning:
-        return dataclasses.replace(params, pan_ramp_s=2 * np.pi / generator.omega)
-    return params
-
-
 def _add_operator(w: Wiring, vehicle: Vehicle, onboard, v_hat: OutputPort, supervisor):
     """The operator's (^H v, psi_dot) command — the haptic loop (eqs. 1-8, 15-18) with
     pan-scanning while flying, or the velocity script — and the operator's own yaw-rate
     command psi_dot_d (without the pan)."""
     if w.config.operator.kind == "haptic":
-        operator = add_haptic_operator(w, vehicle.R_QC, v_hat, onboard.attitude.GetOutputPort("psi_dot_hat"))
+        operator = add_haptic_operator(w, v_hat, onboard.attitude.GetOutputPort("psi_dot_hat"))
         w.builder.Connect(supervisor.GetOutputPort("pan_gate"), operator.reference.GetInputPort("pan_gate"))
         w.builder.Connect(supervisor.GetOutputPort("failsafe"), operator.feedback.GetInputPort("failsafe"))
         return operator.v_command, operator.psi_dot_command, operator.psi_dot_d
@@ -248,7 +241,7 @@ def _add_operator(w: Wiring, vehicle: Vehicle, onboard, v_hat: OutputPort, super
     if not w.config.reference.generator.pan_scanning:
         return v_d, psi_dot_d, psi_dot_d
     # the pan of eqs. 4-6, 8 is onboard: a scripted operator gets it too
-    pan = w.add("pan_scanning", CommandPanScanning(reference_params(w.config, vehicle.R_QC)))
+    pan = w.add("pan_scanning", CommandPanScanning(w.config.reference.generator))
     w.builder.Connect(v_d, pan.GetInputPort("v_d"))
     w.builder.Connect(psi_dot_d, pan.GetInputPort("psi_dot_d"))
     w.builder.Connect(supervisor.GetOutputPort("pan_gate"), pan.GetInputPort("pan_gate"))

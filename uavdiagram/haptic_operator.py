@@ -1,9 +1,10 @@
 """The haptic operator side of the diagram (paper Secs. II, III, VI-A): the operator's
 hand on the omega.6 handle (eq. 1), the reference generator mapping the handle to the
-UAV's reference (eqs. 2-8) and the haptic feedback the device renders (eqs. 15-18).
-The generator's v_o input stays unconnected (zero): the obstacle velocity of eq. 7 is
-added downstream (``uavdiagram.obstacles``), so that its output is the operator's v_d.
-The device is the only state of the chain, stepped at its period (500 Hz, the IMU and
+UAV's reference (eqs. 2-6, 8) and the haptic feedback the device renders (eqs.
+15-18). The obstacle velocity of eq. 7 is added to the generator's v_d downstream
+(``uavdiagram.obstacles``). The generator's parameters are the resolved config's
+(``uavdiagram.resolve``: alpha_0 from the camera, A'_omega and phi_omega from the yaw
+loop). The device is the only state of the chain, stepped at its period (500 Hz, the IMU and
 tracker clock); hand, generator and feedback are evaluated once per step from the
 device's state, so the chain adds no continuous state and no delay.
 
@@ -13,21 +14,15 @@ device's state, so the chain adds no continuous state and no delay.
                                                  tau <-----+
 """
 
-import dataclasses
 from dataclasses import dataclass
-
-import numpy as np
 
 from pydrake.systems.framework import OutputPort
 
-from systems.frames import camera_yaw_in_Q
 from systems.haptic_device import HapticDevice
 from systems.haptic_feedback import HapticFeedback
 from systems.operator_hand import OperatorHand
-from systems.reference_generator import ReferenceGenerator, ReferenceGeneratorParams
-from uavdiagram.config import ScenarioConfig
+from systems.reference_generator import ReferenceGenerator
 from uavdiagram.wiring import Wiring
-from uavdiagram.yaw_loop_model import build_yaw_loop, response
 
 
 @dataclass
@@ -43,27 +38,13 @@ class HapticOperator:
     feedback: HapticFeedback
 
 
-def reference_params(config: ScenarioConfig, R_QC: np.ndarray) -> ReferenceGeneratorParams:
-    """The reference generator's parameters with alpha_0 from the camera mounting and
-    A'_omega, phi_omega from the yaw-loop analysis, as ``config.reference`` asks."""
-    settings = config.reference
-    params = settings.generator
-    if settings.alpha_0_from_camera:
-        params = dataclasses.replace(params, alpha_0=float(camera_yaw_in_Q(R_QC)))
-    if settings.pan_factors == "auto":
-        A_prime, phi_omega = response(build_yaw_loop(config), params.omega)
-        params = dataclasses.replace(params, A_prime=A_prime, phi_omega=phi_omega)
-    return params
-
-
-def add_haptic_operator(w: Wiring, R_QC: np.ndarray, v_hat: OutputPort,
-                        psi_dot_hat: OutputPort) -> HapticOperator:
+def add_haptic_operator(w: Wiring, v_hat: OutputPort, psi_dot_hat: OutputPort) -> HapticOperator:
     """Wires hand, device, reference generator and haptic feedback (module docstring)."""
     config, builder = w.config, w.builder
     device = w.add("haptic_device", HapticDevice(config.haptic.device))
     hand = w.add("operator_hand", OperatorHand(config.operator.hand, config.operator.hand_script,
                                                config.haptic.device.workspace_radius_m))
-    reference = w.add("reference_generator", ReferenceGenerator(reference_params(config, R_QC)))
+    reference = w.add("reference_generator", ReferenceGenerator(config.reference.generator))
     feedback = w.add("haptic_feedback", HapticFeedback(
         config.haptic.feedback, reference.params.k_v, reference.params.k_psi))
     for name in ("q", "q_dot"):
@@ -84,6 +65,6 @@ def add_haptic_operator(w: Wiring, R_QC: np.ndarray, v_hat: OutputPort,
     w.log("q_tilde", feedback.GetOutputPort("q_tilde"), ["q_x", "q_psi", "q_z"], "m (D)")
     w.log("alpha", reference.GetOutputPort("alpha"), ["alpha"], "rad")
     w.log("psi_bar_s", reference.GetOutputPort("psi_bar_s"), ["psi_bar_s"], "rad")
-    return HapticOperator(reference.GetOutputPort("v_r"), reference.GetOutputPort("psi_dot_r"),
+    return HapticOperator(reference.GetOutputPort("v_d"), reference.GetOutputPort("psi_dot_r"),
                           reference.GetOutputPort("psi_dot_d"),
                           reference, device, feedback)

@@ -39,7 +39,8 @@ def simulate(config: ScenarioConfig, record: bool = False, progress: bool = Fals
              video_dir: Path | None = None) -> RunResult:
     """Builds and simulates ``config``; optionally records Meshcat, writes the operator
     view's video into ``video_dir`` and reports progress. The libraries' thread pools
-    are limited to ``config.library_threads`` for the run."""
+    are limited to ``config.library_threads`` for the run. The result carries the
+    resolved config (``uavdiagram.resolve``), the one the metrics were computed with."""
     limit_renderer_threads(config.library_threads)
     with library_threads(config.library_threads):
         meshcat = Meshcat() if record else None
@@ -54,7 +55,8 @@ def simulate(config: ScenarioConfig, record: bool = False, progress: bool = Fals
         if "operator_video" in sim_diagram.systems:
             sim_diagram.systems["operator_video"].close()
     signals = collect(sim_diagram, context)
-    return RunResult(config, signals, compute_metrics(signals, wall, config), sim_diagram)
+    resolved = sim_diagram.config
+    return RunResult(resolved, signals, compute_metrics(signals, wall, resolved), sim_diagram)
 
 
 def _advance(simulator: Simulator, duration: float, progress: bool) -> float:
