@@ -14,7 +14,7 @@ from pydrake.systems.sensors import CameraConfig
 
 from uavdiagram import recording
 from uavdiagram.config import NO_CAMERA, load_scenario
-from uavdiagram.run import run_scenario
+from uavdiagram.run_outputs import run_scenario
 
 CAMERA = "/drake/visualizer/quadrotor/camera"
 BODY = "/drake/visualizer/quadrotor/body"

@@ -69,7 +69,7 @@ def main(argv=None) -> int:
         print(json.dumps(result, indent=2))
         return 0
     if args.command == "run":
-        from uavdiagram.run import run_scenario
+        from uavdiagram.run_outputs import run_scenario
 
         result = run_scenario(config, args.out, progress=not args.quiet)
         print(json.dumps(result.metrics, indent=2))

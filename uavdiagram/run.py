@@ -1,5 +1,7 @@
-"""Runs a scenario and writes what a run leaves behind (DESIGN.md, 'What a run leaves
-behind'): ``log.npz``, ``metrics.json``, PNG plots and ``recording.html``."""
+"""Simulates a scenario (:func:`simulate`: build, advance, collect the logs, compute the
+metrics) and reads and writes ``log.npz``. The library entry point: it imports nothing
+from ``analysis/``; writing every output of a run, plots included, is
+``uavdiagram.run_outputs`` (the top layer, with the CLI)."""
 
 import json
 import sys
@@ -16,7 +18,6 @@ from uavdiagram.config import ScenarioConfig
 from uavdiagram.diagram import SimulationDiagram, build_simulation_diagram
 from uavdiagram.library_threads import library_threads, limit_renderer_threads
 from uavdiagram.metrics import compute_metrics
-from uavdiagram.recording import write_recording
 from uavdiagram.signals import Signal, collect
 
 @dataclass
@@ -91,22 +92,3 @@ def load_log(path: Path) -> dict[str, Signal]:
         meta = json.loads(str(npz["__meta__"]))
         return {name: Signal(npz[f"{name}__t"], npz[name], m["columns"], m["unit"])
                 for name, m in meta.items()}
-
-
-def run_scenario(config: ScenarioConfig, out_dir: Path, progress: bool = True) -> RunResult:
-    """Simulates ``config`` and writes its outputs into ``out_dir``."""
-    from analysis.plots import write_run_plots
-    from analysis.snapshot_sheet import write_snapshot_sheet
-
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    result = simulate(config, record=config.output.recording, progress=progress, video_dir=out_dir)
-    save_log(result.signals, out_dir / "log.npz")
-    (out_dir / "metrics.json").write_text(json.dumps(result.metrics, indent=2) + "\n")
-    if config.output.plots:
-        write_run_plots(result.signals, out_dir)
-        write_snapshot_sheet(result.signals, config, out_dir)
-    if result.sim.meshcat is not None:
-        write_recording(result.sim.meshcat, result.signals, result.sim.vehicle, config.camera,
-                        out_dir / "recording.html")
-    return result
