@@ -2,21 +2,37 @@
 against OpenCV's ``cv2.Odometry`` (RGB_DEPTH, COMMON) on the same rendered frames.
 
     python -m analysis.bench_odometry --json [--frames 360] [--seed 0] [--gyro-init]
+                                      [--sequences arena office_plain_wall ...] [--depth-weight 2000]
 
 The default camera (240x320 portrait, 58 deg vertical FOV) is mounted on the vehicle
 (X_BC of systems/frames.py, 45 deg right, 30 deg down, ^Q p_C = [0.11, 0.11, 0.03]) and
-flown through the arena along a known smooth trajectory at ~1 m height: horizontal
-Lissajous path (speed <= 0.95 m/s), the operator's yaw rate 0.45 rad/s plus the
-pan-scanning sinusoid 0.5 sin(t) (<= 0.95 rad/s), roll/pitch from the horizontal
-acceleration (as a quadrotor tilts). Frames are rendered at 30 Hz by setting a free
-body's pose and evaluating a Drake RgbdSensor (no simulation); depth is corrupted by
-``corrupt_depth`` (seeded per frame). All frames are rendered first; only the
-odometry calls are timed.
+flown along a known smooth trajectory through each of :data:`SEQUENCES`:
 
-RPE as in the TUM RGB-D benchmark: for every pair of frames 1 s apart, the error of the
-estimated relative camera motion (obtained by chaining a method's frame-to-frame
-estimates; a failed frame counts as identity motion and as a failure) against the true
-one; RMSE of its translation [m/s] and rotation angle [deg/s].
+* ``arena``: the arena at ~1 m height, a horizontal Lissajous path (speed <= 0.95 m/s),
+  the operator's yaw rate 0.45 rad/s plus the pan-scanning sinusoid 0.5 sin(t)
+  (<= 0.95 rad/s); every surface textured;
+* ``office_plain_wall``: the office (our second room), its east wall covered by a plain
+  grey panel: the camera flies along it 1.4 m away, panning +-0.35 rad, so the view holds
+  the carpet and that near-uniform wall (two planes, one of them textureless), and on
+  the turns the textured corner walls;
+* ``arena_low_wall``: the arena with a plain panel over the north wall, flown at it
+  and along it: the upper part of the image near-uniform, the lower the floor; closer
+  (1.2-2 m) and faster than the office.
+
+Roll/pitch come from the horizontal acceleration (as a quadrotor tilts). Frames are
+rendered at 30 Hz by setting a free body's pose and evaluating a Drake RgbdSensor (no
+simulation); depth is corrupted by ``corrupt_depth`` (seeded per frame). All frames are
+rendered first; only the odometry calls are timed.
+
+Metrics per method and sequence: RPE as in the TUM RGB-D benchmark (for every pair of
+frames 1 s apart, the error of the estimated relative camera motion, obtained by
+chaining a method's frame-to-frame estimates; a failed frame counts as identity motion
+and as a failure, against the true one: RMSE of its translation [m/s] and rotation angle
+[deg/s]); the median over consecutive pairs of the translation error [mm]; the median
+time per frame [ms], the methods alternating frame by frame (one core's load changes
+then weigh on both alike); ``ours_vs_opencv`` the ratios, ``ours_at_most_opencv_everywhere``
+whether ours is at most OpenCV's on the three errors and at most half its time on
+every sequence.
 
 The renderer (:class:`ArenaCamera`) is also used by tests/test_dense_odometry.py.
 """
@@ -28,6 +44,8 @@ import json
 import os
 import platform
 import time
+from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -39,9 +57,11 @@ from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.sensors import CameraConfig, RgbdSensor
 
-from systems.dense_odometry import DenseOdometryParams, estimate_motion_prepared, prepare_frame, rotation_angle
+from systems.dense_odometry import DenseOdometryParams, prepare_frame, rotation_angle
 from systems.depth_noise import DepthNoiseParams, corrupt_depth
 from systems.frames import R_BQ, R_QC, R_WQ, X_BC, v_H_from_v_W
+from systems.rgbd_alignment import align_frames
+from systems.rgbd_odometry import RgbdOdometryParams
 from uavdiagram.config import CameraSettings
 from uavdiagram.rendering import add_render_engine
 from uavdiagram.world import WorldConfig, add_world
@@ -51,24 +71,27 @@ GRAVITY = 9.81
 
 
 class ArenaCamera:
-    """The arena of ``add_world`` seen by one Drake RgbdSensor on a free body.
+    """A world of ``add_world`` (the arena unless ``world`` says otherwise) seen by one
+    Drake RgbdSensor on a free body.
 
     ``X_BC``: camera pose in the carrier body (identity: the body *is* the camera).
-    ``plain_box``: optional (X_WG, size) of an untextured grey box added to the world.
+    ``plain_box``: optional (X_WG, size) of an untextured grey box added to the world;
+    ``plain_boxes``: more of them.
     """
 
     def __init__(self, camera: CameraConfig | None = None, X_BC: RigidTransform | None = None,
                  plain_box: tuple[RigidTransform, tuple[float, float, float]] | None = None,
-                 texture_seed: int = 0):
+                 texture_seed: int = 0, world: WorldConfig | None = None, plain_boxes: tuple = ()):
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
-        add_world(plant, Parser(plant), WorldConfig(texture_seed=texture_seed))
+        world = world or WorldConfig(texture_seed=texture_seed)
+        add_world(plant, Parser(plant), world)
         carrier = plant.AddModelInstance("camera_carrier")
         self.body = plant.AddRigidBody("camera_carrier", carrier,
                                        SpatialInertia.SolidBoxWithMass(0.1, 0.05, 0.05, 0.05))
-        if plain_box is not None:
-            X_WG, size = plain_box
-            plant.RegisterVisualGeometry(plant.world_body(), X_WG, Box(*size), "plain_box",
+        boxes = ((plain_box,) if plain_box is not None else ()) + tuple(plain_boxes)
+        for i, (X_WG, size) in enumerate(boxes):
+            plant.RegisterVisualGeometry(plant.world_body(), X_WG, Box(*size), f"plain_box_{i}",
                                          np.array([0.6, 0.6, 0.6, 1.0]))
         plant.Finalize()
         camera = camera or CameraSettings().rgbd
@@ -92,10 +115,10 @@ class ArenaCamera:
         return cv2.cvtColor(rgba, cv2.COLOR_RGBA2GRAY), depth
 
 
-# --------------------------------------------------------------------------- trajectory
+# --------------------------------------------------------------------------- sequences
 
 
-def trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def arena_trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(^W p of the vehicle [m] (N, 3), yaw psi [rad] (N,)) at times t [s]."""
     x = -1.5 + 1.4 * np.sin(0.5 * t)
     y = 1.5 + 0.8 * np.sin(0.8 * t)
@@ -105,9 +128,54 @@ def trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.column_stack([x, y, z]), psi
 
 
-def vehicle_poses(t: np.ndarray) -> list[RigidTransform]:
-    """X_WB of the Drake body: position, yaw, and roll/pitch tilting the thrust toward the
-    horizontal acceleration (thrust along -z_Q)."""
+#: NED yaw psi that points the camera (45 deg right of the nose) along -y_W (east)
+_CAMERA_EAST = np.radians(45.0)
+#: ... along +x_W (north)
+_CAMERA_NORTH = np.radians(-45.0)
+
+
+def office_wall_trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Along the office's east wall (y = -3 m) 1.4 m from it, there and back over 4.4 m
+    (beside the desks, never over one: nearer than 0.5 m the depth camera sees nothing),
+    the camera at it, panning +-0.35 rad at 1 rad/s."""
+    x = -2.2 * np.cos(0.25 * t)
+    y = np.full_like(t, -1.6)
+    z = 1.0 + 0.1 * np.sin(0.6 * t)
+    psi = _CAMERA_EAST + 0.35 * np.sin(t)
+    return np.column_stack([x, y, z]), psi
+
+
+def arena_wall_trajectory(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """In front of the arena's north wall (x = 5 m), 1.2-2 m from it, sliding along it
+    and back, the camera at it, panning +-0.4 rad at 1.1 rad/s."""
+    x = 3.4 - 0.4 * np.cos(0.6 * t)
+    y = 2.0 * np.sin(0.35 * t)
+    z = 1.0 + 0.15 * np.sin(0.5 * t)
+    psi = _CAMERA_NORTH + 0.4 * np.sin(1.1 * t)
+    return np.column_stack([x, y, z]), psi
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """A benchmark sequence: a world, plain (untextured) panels added to it, a trajectory."""
+
+    world: WorldConfig
+    trajectory: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+    plain_boxes: tuple = field(default=())
+
+
+SEQUENCES = {
+    "arena": Sequence(WorldConfig(), arena_trajectory),
+    "office_plain_wall": Sequence(WorldConfig(model="models/office.sdf"), office_wall_trajectory,
+                                  ((RigidTransform([0.0, -2.99, 1.4]), (7.9, 0.01, 2.8)),)),
+    "arena_low_wall": Sequence(WorldConfig(), arena_wall_trajectory,
+                               ((RigidTransform([4.99, 0.0, 1.5]), (0.01, 10.0, 3.0)),)),
+}
+
+
+def vehicle_poses(t: np.ndarray, trajectory=arena_trajectory) -> list[RigidTransform]:
+    """X_WB of the Drake body along ``trajectory``: position, yaw, and roll/pitch tilting
+    the thrust toward the horizontal acceleration (thrust along -z_Q)."""
     p, psi = trajectory(t)
     h = 1e-3
     a_W = (trajectory(t + h)[0] - 2 * p + trajectory(t - h)[0]) / h**2
@@ -147,25 +215,33 @@ def chain(relative: list[np.ndarray], start: np.ndarray) -> list[np.ndarray]:
     return poses
 
 
+def pair_translation_errors(true_poses: list[np.ndarray], relative: list[np.ndarray]) -> np.ndarray:
+    """|t_est - t_true| of each consecutive pair's T_cur_ref [m]."""
+    return np.array([np.linalg.norm(T[:3, 3] - (np.linalg.inv(true_poses[k + 1]) @ true_poses[k])[:3, 3])
+                     for k, T in enumerate(relative)])
+
+
 def _summary(times, relative, failures, true_poses, dt) -> dict:
     trans, rot = relative_pose_error(true_poses, chain(relative, true_poses[0]), int(round(1.0 / dt)), dt)
+    pair = pair_translation_errors(true_poses, relative)
     return {"ms_per_frame_median": round(1e3 * float(np.median(times)), 2), "rpe_trans_mps": round(trans, 4),
-            "rpe_rot_dps": round(rot, 3), "failures": int(failures)}
+            "rpe_rot_dps": round(rot, 3), "pair_trans_median_mm": round(1e3 * float(np.median(pair)), 3),
+            "failures": int(failures)}
 
 
 # --------------------------------------------------------------------------- runs
 
 
-def render_sequence(n_frames: int, seed: int):
+def render_sequence(n_frames: int, seed: int, sequence: Sequence = SEQUENCES["arena"]):
     """Rendered grey images, noisy depths, true camera poses X_W_C (4x4) and K."""
     settings = CameraSettings()
     R = R_QC(np.radians(settings.yaw_right_deg), np.radians(settings.pitch_down_deg))
     X_BC_ = X_BC(R, settings.p_QC_m)
-    camera = ArenaCamera(settings.rgbd, X_BC_)
+    camera = ArenaCamera(settings.rgbd, X_BC_, world=sequence.world, plain_boxes=sequence.plain_boxes)
     t = np.arange(n_frames) / FPS
     noise = DepthNoiseParams(seed=seed)
     grays, depths, poses = [], [], []
-    for k, X_WB in enumerate(vehicle_poses(t)):
+    for k, X_WB in enumerate(vehicle_poses(t, sequence.trajectory)):
         gray, depth = camera.render(X_WB)
         grays.append(gray)
         depths.append(corrupt_depth(depth, noise, np.random.default_rng([seed, k])))
@@ -186,26 +262,22 @@ def gyro_initial_guesses(poses: list[np.ndarray], rng: np.random.Generator, nois
     return guesses
 
 
-def run_ours(grays, depths, K, params, guesses=None):
-    times, relative, failures, iterations = [], [], 0, []
+def ours_step(K: np.ndarray, params: RgbdOdometryParams, guesses=None):
+    """A step function of our odometry's alignment as the loop flies it
+    (``rgbd_alignment.align_frames``: photometric and depth residuals together by
+    default), frame to frame: (gray, depth, k) -> (T_cur_ref or None, valid, iterations)."""
     reference = None
-    for k, (gray, depth) in enumerate(zip(grays, depths)):
-        start = time.perf_counter()
-        frame = prepare_frame(gray, depth, K, params)
-        result = None if reference is None else estimate_motion_prepared(
-            reference, frame, params, None if guesses is None else guesses[k])
-        elapsed = time.perf_counter() - start
+
+    def step(gray, depth, k):
+        nonlocal reference
+        frame = prepare_frame(gray, depth, K, params.dense)
+        guess = np.eye(4) if guesses is None or guesses[k] is None else guesses[k]
+        result = None if reference is None else align_frames(
+            reference, frame, params.dense, params.depth, params.depth_fallback, params.depth_weight_dn_per_m,
+            guess)[0]
         reference = frame
-        if result is None:
-            continue
-        times.append(elapsed)
-        iterations.append(result.iterations)
-        if result.valid:
-            relative.append(result.T_cur_ref)
-        else:
-            failures += 1
-            relative.append(np.eye(4))
-    return times, relative, failures, iterations
+        return (None, False, 0) if result is None else (result.T_cur_ref, result.valid, result.iterations)
+    return step
 
 
 def opencv_odometry(K: np.ndarray):
@@ -219,46 +291,70 @@ def opencv_depth(depth: np.ndarray) -> np.ndarray:
     return np.nan_to_num(depth, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
 
 
-def run_opencv(grays, depths, K):
+def opencv_step(K: np.ndarray):
+    """A step function of OpenCV's RGB_DEPTH odometry (as :func:`ours_step`); the depth's
+    conversion to OpenCV's convention is not timed."""
     odometry = opencv_odometry(K)
-    times, relative, failures = [], [], 0
     previous = None
-    for gray, depth in zip(grays, depths):
-        d = opencv_depth(depth)
-        start = time.perf_counter()
-        frame = cv2.OdometryFrame(depth=d, image=gray)
+
+    def step(gray, depth, k):
+        nonlocal previous
+        frame = cv2.OdometryFrame(depth=depth, image=gray)
+        result = (None, False, 0)
         if previous is not None:
             odometry.prepareFrames(previous, frame)
             ok, Rt = odometry.compute(previous, frame)
-        elapsed = time.perf_counter() - start
-        if previous is not None:
-            times.append(elapsed)
-            if ok and np.all(np.isfinite(Rt)):
-                relative.append(np.asarray(Rt, dtype=float))
-            else:
-                failures += 1
-                relative.append(np.eye(4))
+            valid = bool(ok) and np.all(np.isfinite(Rt))
+            result = (np.asarray(Rt, dtype=float), valid, 0)
         previous = frame
-    return times, relative, failures
+        return result
+    return step
 
 
-def bench(n_frames: int = 360, seed: int = 0, params: DenseOdometryParams | None = None,
-          gyro: bool = False) -> dict:
-    params = params or DenseOdometryParams()
+def run_interleaved(grays, steps: dict) -> dict:
+    """Each of ``steps`` (name -> (step function, its depth images)) over the frames,
+    the methods alternating on every frame (the first one first on even frames), so that
+    the machine's load changes weigh on all alike. Per name: (times, relative motions,
+    failures, iterations); a failed frame counts as identity motion."""
+    out = {name: ([], [], 0, []) for name in steps}
+    names = list(steps)
+    for k, gray in enumerate(grays):
+        for name in (names if k % 2 == 0 else names[::-1]):
+            step, method_depths = steps[name]
+            start = time.perf_counter()
+            T, valid, iterations = step(gray, method_depths[k], k)
+            elapsed = time.perf_counter() - start
+            if T is None:
+                continue
+            times, relative, failures, its = out[name]
+            times.append(elapsed)
+            its.append(iterations)
+            relative.append(T if valid else np.eye(4))
+            out[name] = (times, relative, failures + (not valid), its)
+    return out
+
+
+def bench(n_frames: int = 360, seed: int = 0, params: RgbdOdometryParams | None = None,
+          gyro: bool = False, sequence: Sequence = SEQUENCES["arena"]) -> dict:
+    """Both methods on one sequence's frames."""
+    params = params or RgbdOdometryParams()
     cv2.setRNGSeed(seed)
-    grays, depths, poses, K = render_sequence(n_frames, seed)
+    grays, depths, poses, K = render_sequence(n_frames, seed, sequence)
     dt = 1.0 / FPS
     h, w = grays[0].shape
-    ours = run_ours(grays, depths, K, params)
-    cv = run_opencv(grays, depths, K)
-    report = {"frames": n_frames, "resolution": f"{w}x{h}",
-              "ours": _summary(*ours[:3], poses, dt), "opencv": _summary(*cv, poses, dt)}
-    report["ours"]["iterations_median"] = float(np.median(ours[3]))
+    steps = {"ours": (ours_step(K, params), depths), "opencv": (opencv_step(K), [opencv_depth(d) for d in depths])}
     if gyro:
         guesses = gyro_initial_guesses(poses, np.random.default_rng(seed), noise_rad_s=np.radians(0.5))
-        with_gyro = run_ours(grays, depths, K, params, guesses)
-        report["ours_gyro_init"] = _summary(*with_gyro[:3], poses, dt)
-        report["ours_gyro_init"]["iterations_median"] = float(np.median(with_gyro[3]))
+        steps["ours_gyro_init"] = (ours_step(K, params, guesses), depths)
+    runs = run_interleaved(grays, steps)
+    report = {"frames": n_frames, "resolution": f"{w}x{h}"}
+    for name, run in runs.items():
+        report[name] = _summary(*run[:3], poses, dt)
+        if name != "opencv":
+            report[name]["iterations_median"] = float(np.median(run[3]))
+    report["ours_vs_opencv"] = {key: round(report["ours"][key] / report["opencv"][key], 3)
+                                for key in ("rpe_trans_mps", "rpe_rot_dps", "pair_trans_median_mm",
+                                            "ms_per_frame_median") if report["opencv"][key] > 0}
     return report
 
 
@@ -271,12 +367,24 @@ def main(argv=None) -> int:
                         help="also run ours with a gyro rotation as initial guess")
     parser.add_argument("--finest-level", type=int, default=DenseOdometryParams.finest_level)
     parser.add_argument("--num-levels", type=int, default=DenseOdometryParams.num_levels)
+    parser.add_argument("--sequences", nargs="+", choices=sorted(SEQUENCES), default=list(SEQUENCES),
+                        help="sequences to run (default: all)")
+    parser.add_argument("--depth-weight", type=float, default=RgbdOdometryParams.depth_weight_dn_per_m,
+                        help="lambda of the joint alignment [grey levels/m]; 0: photometric alone")
     args = parser.parse_args(argv)
     if args.frames < 2:
         parser.error("--frames must be >= 2")
-    params = DenseOdometryParams(finest_level=args.finest_level, num_levels=args.num_levels)
-    report = bench(args.frames, args.seed, params, args.gyro_init)
-    report["params"] = {"finest_level": params.finest_level, "num_levels": params.num_levels}
+    if not args.depth_weight >= 0:
+        parser.error("--depth-weight must be >= 0")
+    params = RgbdOdometryParams(dense=DenseOdometryParams(finest_level=args.finest_level, num_levels=args.num_levels),
+                                depth_weight_dn_per_m=args.depth_weight or None)
+    report = {"sequences": {name: bench(args.frames, args.seed, params, args.gyro_init, SEQUENCES[name])
+                            for name in args.sequences}}
+    report["ours_at_most_opencv_everywhere"] = all(
+        all(ratio <= 1.0 for key, ratio in r["ours_vs_opencv"].items() if key != "ms_per_frame_median")
+        and r["ours_vs_opencv"].get("ms_per_frame_median", 0.0) <= 0.5 for r in report["sequences"].values())
+    report["params"] = {"finest_level": params.dense.finest_level, "num_levels": params.dense.num_levels,
+                        "depth_weight_dn_per_m": params.depth_weight_dn_per_m}
     report["machine"] = {"cpus": os.cpu_count(), "python": platform.python_version(),
                          "opencv": cv2.__version__}
     print(json.dumps(report, indent=2))

@@ -4,8 +4,9 @@
 
 Flies ``scenarios/arena.yaml`` and ``scenarios/office.yaml`` as they are (haptic
 operator, odometry, pan-scanning on, their own seeds, recording off: the metrics do not
-depend on it) and prints the markdown table of the README's "Results" section with
-the machine it ran on. With ``--seeds``, the arena is flown again with each of those
+depend on it), in each sensing profile (``uavdiagram.config.PROFILES``: realistic, and
+the labelled ideal_sensing best case), and prints the markdown table of the README's
+"Results" section with the machine it ran on. With ``--seeds``, the arena is flown again with each of those
 master seeds (``seed``: every random source: IMU, depth and velocity noise) and a
 second table gives the range of the key metrics over its own seed and those. ``--out`` keeps each
 run's ``metrics.json``.
@@ -17,20 +18,22 @@ import platform
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from uavdiagram.config import load_scenario
+from uavdiagram.config import PROFILES, load_scenario
 from uavdiagram.metrics import metrics_to_json
 from uavdiagram.run import simulate
 from uavdiagram.world import SCENARIOS_DIR
 
 
-def run(scenario: str, seed: int | None = None, out: str | None = None) -> dict:
-    """The metrics of one paper run (with ``seed`` instead of the scenario's, if given)."""
-    overrides = ("output.recording=false",) + ((f"seed={seed}",) if seed is not None else ())
+def run(scenario: str, seed: int | None = None, out: str | None = None, profile: str = "realistic") -> dict:
+    """The metrics of one paper run in ``profile`` (with ``seed`` instead of the
+    scenario's, if given)."""
+    overrides = (*PROFILES[profile], "output.recording=false") + ((f"seed={seed}",) if seed is not None else ())
     config = load_scenario(SCENARIOS_DIR / f"{scenario}.yaml", overrides)
     metrics = simulate(config).metrics
     metrics["seed"] = config.seed
     if out is not None:
-        folder = Path(out) / (scenario if seed is None else f"{scenario}_seed{seed}")
+        name = scenario if profile == "realistic" else f"{scenario}_{profile}"
+        folder = Path(out) / (name if seed is None else f"{name}_seed{seed}")
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "metrics.json").write_text(metrics_to_json(metrics) + "\n")
     return metrics
@@ -90,11 +93,14 @@ def machine() -> str:
             f"{platform.system()}")
 
 
-def results_table(arena: dict, office: dict, jobs: int = 1) -> str:
-    lines = [f"Runs: arena seed {arena['seed']}, office seed {office['seed']}; {machine()}; "
-             f"{jobs} run(s) at a time.", "",
-             "| metric | arena | office | the paper |", "|---|---|---|---|"]
-    lines += [f"| {label} | {cell(arena)} | {cell(office)} | {paper} |" for label, cell, paper in ROWS]
+def results_table(columns: dict[str, dict], jobs: int = 1) -> str:
+    """The table with one column per run: ``columns`` maps a heading (e.g. "arena",
+    "office, ideal_sensing") to that run's metrics."""
+    seeds = ", ".join(f"{name} seed {m['seed']}" for name, m in columns.items())
+    lines = [f"Runs: {seeds}; {machine()}; {jobs} run(s) at a time.", "",
+             f"| metric | {' | '.join(columns)} | the paper |", "|---" * (len(columns) + 2) + "|"]
+    lines += [f"| {label} | {' | '.join(cell(m) for m in columns.values())} | {paper} |"
+              for label, cell, paper in ROWS]
     return "\n".join(lines)
 
 
@@ -114,16 +120,22 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, nargs="*", default=[],
                         help="master seeds of extra arena runs for the seed table")
     parser.add_argument("--out", default=None, help="folder for each run's metrics.json")
+    parser.add_argument("--profiles", nargs="+", choices=sorted(PROFILES), default=["realistic", "ideal_sensing"],
+                        help="sensing profiles, a column each (the seed table flies the first)")
     args = parser.parse_args(argv)
     arena_seed = load_scenario(SCENARIOS_DIR / "arena.yaml").seed
     extra = sorted(set(args.seeds) - {arena_seed})  # the arena's own seed is flown already
-    runs = [("arena", None), ("office", None)] + [("arena", s) for s in extra]
+    runs = [(scenario, None, args.out, profile) for profile in args.profiles for scenario in ("arena", "office")]
+    runs += [("arena", s, args.out, args.profiles[0]) for s in extra]
     with ProcessPoolExecutor(max_workers=max(1, args.jobs)) as pool:
-        metrics = list(pool.map(run, *zip(*runs), [args.out] * len(runs)))
-    print(results_table(metrics[0], metrics[1], args.jobs))
+        metrics = list(pool.map(run, *zip(*runs)))
+    columns = {(scenario if profile == "realistic" else f"{scenario}, {profile}"): m
+               for (scenario, seed, _, profile), m in zip(runs, metrics) if seed is None}
+    print(results_table(columns, args.jobs))
     if extra:
         print()
-        print(seed_table([metrics[0]] + metrics[2:]))
+        print(f"Profile {args.profiles[0]}. ", end="")
+        print(seed_table([metrics[0]] + metrics[2 * len(args.profiles):]))
     return 0
 
 

@@ -33,6 +33,11 @@ Algorithm
 * Reference pixels: every pixel with a valid depth, a gradient (not on the border) of
   at least ``min_gradient``; at most ``max_pixels_per_level`` per level (strongest
   gradients kept), which only matters when the input resolution is used.
+* Exposure: with ``exposure_compensation`` the residual is g I_cur(pi(T X_i)) - I_ref(p_i),
+  g = sum I_ref / sum I_cur over the valid correspondences at each evaluation (the gain
+  of a camera whose exposure changed between the frames, as a ratio of the means; Kerl's
+  model assumes constant brightness). The inverse-
+  compositional Jacobian, from the reference side, is unchanged.
 * Bilinear sampling of the current image (OpenCV's remap, exact in float32); warped
   points whose stencil leaves the image, or behind the camera, are dropped. Occlusions
   (when the current depth is given): a correspondence is trusted
@@ -143,6 +148,10 @@ class DenseOdometryParams:
     min_textured_fraction: float = 0.01
     """... and the reference needs this fraction of textured valid-depth pixels at the
     finest level used [1], otherwise the result is invalid with reason 'no texture'."""
+    exposure_compensation: bool = True
+    """Scale the current image by the gain g = sum I_ref / sum I_cur over the valid
+    correspondences at every evaluation (module docstring): an auto-exposure step between
+    two frames (``systems/color_noise.py``) then leaves the photometric error unbiased."""
 
     def min_pixels(self, pixels: int) -> int:
         """Fewest valid pixels an image of ``pixels`` pixels needs at the finest level."""
@@ -586,11 +595,14 @@ def _sample(image: np.ndarray, x: np.ndarray, y: np.ndarray, interpolation: int)
 
 
 def _residuals(ref: ReferenceLevel, cur: FrameLevel, T: np.ndarray,
-               occlusion_tolerance: float | None) -> tuple[np.ndarray, np.ndarray]:
+               occlusion_tolerance: float | None, exposure_compensation: bool = False
+               ) -> tuple[np.ndarray, np.ndarray]:
     """(r, valid), both (N,) over all reference points: r_i = I_cur(pi(T X_i)) - I_ref(p_i)
     where the point warps in front of the camera and its bilinear stencil lies in the
     image (and, with an ``occlusion_tolerance`` [m], it passes the occlusion test), 0
     elsewhere. Full-length arrays (no compaction) keep the Jacobians aligned with r.
+    With ``exposure_compensation``, r_i = g I_cur(pi(T X_i)) - I_ref(p_i) with the gain
+    g = sum I_ref / sum I_cur over the valid points (module docstring).
 
     OpenCV's remap interpolates (exactly, in float32); the stencil's depth range is
     read at the nearest 2x2 block centre, (u - 1/2, v - 1/2) rounded, i.e. the stencil's
@@ -600,8 +612,7 @@ def _residuals(ref: ReferenceLevel, cur: FrameLevel, T: np.ndarray,
     q = np.matmul((cur.K @ T[:3]).astype(np.float32), ref.points_h, out=_scratch_array("q", 3, ref.size))
     z = q[2]
     uv = np.divide(q[:2], np.maximum(z, np.float32(1e-3)), out=q[:2])
-    r = _sample(cur.intensity, uv[0], uv[1], cv2.INTER_LINEAR)
-    r -= ref.intensity
+    r = _sample(cur.intensity, uv[0], uv[1], cv2.INTER_LINEAR)  # I_cur at the warped points
     valid = np.isfinite(r)
     valid &= z > 1e-3
     if occlusion_tolerance is not None:
@@ -613,6 +624,12 @@ def _residuals(ref: ReferenceLevel, cur: FrameLevel, T: np.ndarray,
         tol = np.float32(occlusion_tolerance)
         valid &= z_max > z - tol
         valid &= z_min < z + tol
+    r[~valid] = 0.0
+    if exposure_compensation:
+        warped = float(np.sum(r, dtype=np.float64))  # sum of I_cur over the valid points
+        if warped > 0:
+            r *= np.float32(np.sum(ref.intensity, where=valid, dtype=np.float64) / warped)
+    r -= ref.intensity
     r[~valid] = 0.0
     return r, valid
 
@@ -635,7 +652,8 @@ class _Evaluation:
 def _evaluate(ref: ReferenceLevel, cur: FrameLevel, T: np.ndarray, sigma0: float, min_count: int,
               params: DenseOdometryParams, occlusion: bool) -> _Evaluation:
     """Residuals at T and, if at least ``min_count`` are valid, their scale from sigma0."""
-    r, valid = _residuals(ref, cur, T, params.occlusion_tolerance_m if occlusion else None)
+    r, valid = _residuals(ref, cur, T, params.occlusion_tolerance_m if occlusion else None,
+                          params.exposure_compensation)
     count = int(np.count_nonzero(valid))
     sigma = np.inf if count < min_count else student_t_scale(
         r, params.nu, sigma0, params.scale_tolerance, params.max_scale_iterations, params.min_scale, count)

@@ -4,8 +4,8 @@ RGB-D cameras", IROS 2013, extending ref. [19] of the paper, Sec. IV).
 
 Where the colour image has no texture (a blank view, a failed exposure) the photometric
 error of :mod:`systems.dense_odometry` constrains nothing, but the depth camera still
-sees the room's shape. For every reference pixel p_i with a valid depth and a surface
-normal n_i (from the cross product of the back-projected neighbours), the residual is
+sees the room's shape. For every reference pixel p_i of an even grid (about twice
+``max_points_per_level`` of them) with a valid depth and a surface normal n_i (from the cross product of the back-projected neighbours), the residual is
 the distance of the current frame's measured point from the reference tangent plane,
 
     r_i(T) = n_i . (T^-1 Y_i(T) - X_i) = (R n_i) . (Y_i(T) - (R X_i + t)),
@@ -37,9 +37,11 @@ class DepthAlignmentParams:
     """Parameters of :func:`estimate_motion_depth` (the photometric ones, levels,
     iterations, Student-t and plausibility, come from :class:`DenseOdometryParams`)."""
 
-    max_points_per_level: int = 6000
+    max_points_per_level: int = 1500
     """Reference pixels per level at most [pixels] (an even subsample of those with a
-    normal): six unknowns need few, well-spread points."""
+    normal): six unknowns need few, well-spread points (``analysis/bench_odometry.py``
+    with the joint alignment, docs/design.md: 1500 against 3000 points, the same drift
+    within 15 % for 6 ms less per frame; 800 raised it by up to 20 %)."""
     max_residual_m: float = 0.1
     """A correspondence farther than this from the tangent plane is not one [m]."""
     max_depth_step: float = 0.05
@@ -95,42 +97,42 @@ def back_project(depth: np.ndarray, K: np.ndarray) -> np.ndarray:
     return np.stack([depth * x[None, :], depth * y[:, None], depth])
 
 
-def surface_normals(P: np.ndarray, params: DepthAlignmentParams) -> np.ndarray:
-    """(3, h, w) float32 unit normals facing the camera of the back-projected points P
-    (:func:`back_project`), from the cross product of their central differences; NaN on
-    the border, at depth edges (a neighbour differing by more than ``max_depth_step`` z)
-    and at grazing incidence."""
-    depth = P[2]
-    h, w = depth.shape
-    normals = np.full((3, h, w), np.nan, np.float32)
-    tx = P[:, 1:-1, 2:] - P[:, 1:-1, :-2]
-    ty = P[:, 2:, 1:-1] - P[:, :-2, 1:-1]
+def surface_normals(P: np.ndarray, stride: int, params: DepthAlignmentParams) -> tuple[np.ndarray, np.ndarray]:
+    """(X, n): the points (3, h', w') of every ``stride``-th interior pixel of the
+    back-projected points P (:func:`back_project`) and their unit normals facing the
+    camera, from the cross product of the central differences of the neighbours' points;
+    NaN at depth edges (a neighbour differing by more than ``max_depth_step`` z) and at
+    grazing incidence."""
+    grid = (slice(None), slice(1, -1, stride), slice(1, -1, stride))
+    X = P[grid]
+    tx = P[:, 1:-1:stride, 2::stride][:, :, :X.shape[2]] - P[:, 1:-1:stride, 0:-2:stride][:, :, :X.shape[2]]
+    ty = P[:, 2::stride, 1:-1:stride][:, :X.shape[1]] - P[:, 0:-2:stride, 1:-1:stride][:, :X.shape[1]]
     n = np.cross(tx, ty, axis=0)
     norm = np.sqrt(np.sum(n * n, axis=0))
     n /= np.where(norm > 0, norm, np.nan)
-    centre = P[:, 1:-1, 1:-1]
-    z = depth[1:-1, 1:-1]
     step = np.maximum(np.abs(tx[2]), np.abs(ty[2]))
-    ray_cos = np.sum(n * centre, axis=0) / np.sqrt(np.sum(centre * centre, axis=0))
+    ray_cos = np.sum(n * X, axis=0) / np.sqrt(np.sum(X * X, axis=0))
     n *= np.where(ray_cos > 0, -1.0, 1.0).astype(np.float32)  # face the camera
-    bad = ~(step <= 2.0 * params.max_depth_step * z) | ~(np.abs(ray_cos) >= params.min_incidence)
+    bad = ~(step <= 2.0 * params.max_depth_step * X[2]) | ~(np.abs(ray_cos) >= params.min_incidence)
     n[:, bad] = np.nan
-    normals[:, 1:-1, 1:-1] = n
-    return normals
+    return X, n
 
 
 def depth_reference(level: FrameLevel, params: DepthAlignmentParams) -> DepthReference:
-    """The reference data of ``level``: an even subsample of its pixels with a normal."""
-    P = back_project(level.depth, level.K)
-    normals = surface_normals(P, params)
-    flat = np.flatnonzero(np.isfinite(normals[0]).ravel())
-    if flat.size > params.max_points_per_level:
-        flat = flat[np.linspace(0, flat.size - 1, params.max_points_per_level).astype(int)]
-    X = P.reshape(3, -1)[:, flat]
-    n = normals.reshape(3, -1)[:, flat]
-    points_h = np.vstack([X, np.ones((1, flat.size), np.float32)])
+    """The reference data of ``level``: an even grid of its interior pixels, about twice
+    ``max_points_per_level`` of them, of which those with a normal (at most
+    ``max_points_per_level``, evenly subsampled)."""
+    h, w = level.depth.shape
+    stride = max(1, int(np.sqrt((h - 2) * (w - 2) / (2.0 * params.max_points_per_level))))
+    X, n = surface_normals(back_project(level.depth, level.K), stride, params)
+    X, n = X.reshape(3, -1), n.reshape(3, -1)
+    keep = np.flatnonzero(np.isfinite(n[0]))
+    if keep.size > params.max_points_per_level:
+        keep = keep[np.linspace(0, keep.size - 1, params.max_points_per_level).astype(int)]
+    X, n = X[:, keep], n[:, keep]
+    points_h = np.vstack([X, np.ones((1, keep.size), np.float32)])
     jacobian = -np.vstack([np.cross(X, n, axis=0), n]).astype(np.float32)
-    mean_depth = float(np.mean(X[2])) if flat.size else float("nan")
+    mean_depth = float(np.mean(X[2])) if keep.size else float("nan")
     return DepthReference(points_h.astype(np.float32), n.astype(np.float32), jacobian, mean_depth)
 
 
@@ -138,7 +140,7 @@ def _depth_residuals(ref: DepthReference, cur: FrameLevel, T: np.ndarray,
                      max_residual: float) -> tuple[np.ndarray, np.ndarray]:
     """(r, valid) over all reference points (module docstring); r = 0 where not valid."""
     K = cur.K
-    P = (T[:3] @ ref.points_h.astype(np.float64)).astype(np.float32)  # R X + t
+    P = T[:3].astype(np.float32) @ ref.points_h  # R X + t
     z = P[2]
     safe_z = np.maximum(z, np.float32(1e-3))
     u = np.rint(np.float32(K[0, 0]) * P[0] / safe_z + np.float32(K[0, 2]))

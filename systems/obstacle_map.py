@@ -77,8 +77,9 @@ from systems.obstacle_sectors import unpack_points
 PARTICLE_FIELDS = ("x", "y", "z", "age", "valid")
 #: columns of a particle's row in the state: birth time [s] instead of age
 _X, _BIRTH, _VALID = slice(0, 3), 3, 4
-#: layout of the memory state: ^H v^k (3), psi_dot^k, 1 when they hold a sample
-_V_PREV, _PSI_DOT_PREV, _HAS_PREV = slice(0, 3), 3, 4
+#: layout of the memory state: ^H v^k (3), psi_dot^k, 1 when they hold a sample; the
+#: capture time of the last frame measured (delayed frames)
+_V_PREV, _PSI_DOT_PREV, _HAS_PREV, _LAST_FRAME = slice(0, 3), 3, 4, 5
 
 
 @dataclass
@@ -284,6 +285,7 @@ class ObstacleMap(LeafSystem):
         - v_hat
         - psi_dot_hat
         - frame_attitude (optional)
+        - frame_time (optional)
         output_ports:
         - particles
         - closest
@@ -299,6 +301,14 @@ class ObstacleMap(LeafSystem):
     is replaced by the last finite sample (zero before any). With a ``view``:
     ``frame_attitude`` (phi, theta [rad] of the frame, ``ObstacleSectors``), read with
     ``points``.
+
+    With ``delayed_frames`` (the sectors' results arrive after a processing latency,
+    ``systems/frame_pipeline.py``), the measurement is made at the first time update
+    at which ``frame_time`` (the capture time of ``points``) is newer than the last
+    frame measured, instead of every ``period_s``. The points, measured in H at the
+    capture, are first carried to the current H over their age a = t - frame_time by
+    eq. 14 with the current v_hat and psi_dot_hat (u = a v, psi = a psi_dot), and the
+    frame's field of view is judged on the particles carried back to the capture's H.
 
     Outputs (all from the state; ages at the context time):
 
@@ -327,7 +337,7 @@ class ObstacleMap(LeafSystem):
     """
 
     def __init__(self, params: ObstacleMapParams, n_points: int, period_s: float, offset_s: float,
-                 view: CameraView | None = None):
+                 view: CameraView | None = None, delayed_frames: bool = False):
         super().__init__()
         params.validate()
         if not (period_s > 0 and offset_s >= 0):
@@ -337,7 +347,7 @@ class ObstacleMap(LeafSystem):
                 f"obstacle_map.capacity ({params.capacity}) must hold one frame: "
                 f"{n_points} points x particles_per_point ({params.particles_per_point})")
         self.params, self.period_s, self.offset_s = params, period_s, offset_s
-        self.n_points, self.view = n_points, view
+        self.n_points, self.view, self.delayed_frames = n_points, view, delayed_frames
         self._points = self.DeclareVectorInputPort("points", 4 * n_points)
         if view is not None:
             self._frame_attitude = self.DeclareVectorInputPort("frame_attitude", 2)
@@ -345,11 +355,15 @@ class ObstacleMap(LeafSystem):
         self._psi_dot = self.DeclareVectorInputPort("psi_dot_hat", 1)
         empty = np.zeros((params.capacity, len(PARTICLE_FIELDS)))
         self._pool = self.DeclareDiscreteState(BasicVector(empty.ravel()))
-        self._memory = self.DeclareDiscreteState(5)
+        self._memory = self.DeclareDiscreteState(BasicVector([0.0] * 5 + [-np.inf]))
         self.n_cells = params.n_azimuth * params.n_zenith
         self._nearest = self.DeclareDiscreteState(BasicVector(np.full(self.n_cells, -1.0)))
         self.DeclarePeriodicDiscreteUpdateEvent(params.update_period_s, 0.0, self._time_update)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._measurement)
+        if delayed_frames:
+            self._frame_time = self.DeclareVectorInputPort("frame_time", 1)
+            self.DeclarePeriodicDiscreteUpdateEvent(params.update_period_s, 0.0, self._delayed_measurement)
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._measurement)
         tickets = {self.xd_ticket(), self.time_ticket()}
         self.DeclareVectorOutputPort("particles", len(PARTICLE_FIELDS) * params.capacity,
                                      self._calc_particles, prerequisites_of_calc=tickets)
@@ -387,13 +401,36 @@ class ObstacleMap(LeafSystem):
 
     # --- measurement step --------------------------------------------------------------
     def _measurement(self, context, discrete_state):
-        P_meas, valid = unpack_points(self._points.Eval(context))
+        frame = int(round((context.get_time() - self.offset_s) / self.period_s))
+        self._measure(context, discrete_state, self._points.Eval(context), frame)
+
+    def _delayed_measurement(self, context, discrete_state):
+        """The newest released frame, once, carried from its capture to now (class docstring)."""
+        t_frame = float(self._frame_time.Eval(context)[0])
+        memory = discrete_state.get_mutable_value(int(self._memory))
+        if not t_frame > memory[_LAST_FRAME]:
+            return
+        memory[_LAST_FRAME] = t_frame
+        age = max(context.get_time() - t_frame, 0.0)
+        v, psi_dot = self._v.Eval(context), float(self._psi_dot.Eval(context)[0])
+        if not (np.all(np.isfinite(v)) and np.isfinite(psi_dot)):
+            v, psi_dot = memory[_V_PREV], float(memory[_PSI_DOT_PREV])
+        u, psi = age * np.asarray(v, dtype=float), age * psi_dot
+        points = self._points.Eval(context).reshape(self.n_points, 4).copy()
+        points[:, :3] = rotate_z(points[:, :3] - u, -psi)
+        self._measure(context, discrete_state, points.ravel(), int(round(t_frame / self.period_s)),
+                      lambda P: rotate_z(P, psi) + u)
+
+    def _measure(self, context, discrete_state, points: np.ndarray, frame: int, to_frame_H=None):
+        """The measurement step with ``points`` (the ``points`` layout, in the current H) of
+        frame number ``frame``; ``to_frame_H`` maps current-H positions into the H the
+        frame's attitude refers to (None: the same)."""
+        P_meas, valid = unpack_points(points)
         P_meas = P_meas[valid]
         P_meas = P_meas[distance(P_meas) <= self.params.max_range_m]
         if not len(P_meas):
             return
         p = self.params
-        frame = int(round((context.get_time() - self.offset_s) / self.period_s))
         rng = np.random.default_rng([p.seed, 1, frame])
         new = np.repeat(P_meas, p.particles_per_point, axis=0)
         if p.spread_m > 0:
@@ -405,7 +442,8 @@ class ObstacleMap(LeafSystem):
         overwritten = self._overwritten(cells, r, new_cells, new_r)
         if self.view is not None:
             phi, theta = self._frame_attitude.Eval(context)
-            overwritten = overwritten[self.view.contains(pool[overwritten, _X], phi, theta)]
+            seen = pool[overwritten, _X] if to_frame_H is None else to_frame_H(pool[overwritten, _X])
+            overwritten = overwritten[self.view.contains(seen, phi, theta)]
         pool[overwritten, _VALID] = 0.0
         slots = self._free_slots(pool, len(new), cells, r)
         pool[slots, _X] = new

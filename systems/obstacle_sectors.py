@@ -34,7 +34,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
+from systems.frame_pipeline import ProcessingLatencyParams, ReleaseQueue, pipeline_step, released_output
 from systems.frames import p_Q_from_p_C, v_H_from_v_Q
+from systems.shared_value import SharedValue
 
 #: columns of one sector's row in the ``points`` output
 POINT_FIELDS = ("x", "y", "z", "valid")
@@ -149,6 +151,7 @@ class ObstacleSectors(LeafSystem):
         output_ports:
         - points
         - frame_attitude
+        - frame_time
         - missing_frames
 
     ``depth_image``: ImageDepth32F in metres, NaN (or 0 / inf) = invalid, as from
@@ -164,20 +167,29 @@ class ObstacleSectors(LeafSystem):
     source's sample time); before the first frame no sector has a point.
     ``frame_attitude`` (2): the phi, theta [rad] the current points were rotated with
     (0, 0 for a non-finite estimate), so that a consumer can tell what the frame saw
-    (``systems/camera_view.py``). ``missing_frames`` (1): count of frames that did not
-    arrive (an image of the wrong size, e.g. empty): they give no points.
+    (``systems/camera_view.py``). ``frame_time`` (1): the capture time of the current
+    points [s] (-1 before the first frame). ``missing_frames`` (1): count of frames that
+    did not arrive (an image of the wrong size, e.g. empty): they give no points.
+
+    With ``latency`` (``ProcessingLatencyParams``), each frame's ``points``,
+    ``frame_attitude`` and ``frame_time`` appear after the transfer, the sectors' compute
+    time and the link (``systems/frame_pipeline.py``), computed at the capture with the
+    attitude of that instant; a frame that finds the worker busy is dropped.
     """
 
     def __init__(self, params: ObstacleSectorsParams, K: np.ndarray, width: int, height: int,
-                 period_s: float, offset_s: float, R_QC: np.ndarray, p_QC: np.ndarray):
+                 period_s: float, offset_s: float, R_QC: np.ndarray, p_QC: np.ndarray,
+                 latency: ProcessingLatencyParams | None = None):
         super().__init__()
         params.validate()
+        if latency is not None:
+            latency.validate()
         if not (period_s > 0 and offset_s >= 0):
             raise ValueError("ObstacleSectors: need period_s > 0 and offset_s >= 0")
         if params.n_sectors > width or params.m_sectors > height:
             raise ValueError(f"obstacle_sectors: {params.n_sectors} x {params.m_sectors} sectors "
                              f"do not fit a {width} x {height} image")
-        self.params, self.period_s = params, period_s
+        self.params, self.period_s, self._offset_s, self._latency = params, period_s, offset_s, latency
         self.n_points = params.n_sectors * params.m_sectors
         self._table = sector_table(
             sector_labels(width, height, params.n_sectors, params.m_sectors), self.n_points)
@@ -189,12 +201,26 @@ class ObstacleSectors(LeafSystem):
         self._attitude = self.DeclareVectorInputPort("phi_theta_hat", 2)
         self._points = self.DeclareDiscreteState(BasicVector(self._no_points()))
         self._frame_attitude = self.DeclareDiscreteState(2)
+        self._frame_time = self.DeclareDiscreteState(BasicVector([-1.0]))
         self._missing = self.DeclareDiscreteState(1)
         self._image_shape = (height, width)
-        self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._on_frame)
-        self.DeclareStateOutputPort("points", self._points)
-        self.DeclareStateOutputPort("frame_attitude", self._frame_attitude)
         self.DeclareStateOutputPort("missing_frames", self._missing)
+        if latency is None:
+            self.DeclarePeriodicDiscreteUpdateEvent(period_s, offset_s, self._on_frame)
+            for name, state in (("points", self._points), ("frame_attitude", self._frame_attitude),
+                                ("frame_time", self._frame_time)):
+                self.DeclareStateOutputPort(name, state)
+            return
+        self._busy_until = self.DeclareDiscreteState(BasicVector([-np.inf]))
+        self._released = self.DeclareAbstractState(AbstractValue.Make(SharedValue(
+            ReleaseQueue.start(np.concatenate([self._no_points(), [0.0, 0.0, -1.0]])))))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, offset_s, self._on_delayed_frame)
+        rows = 4 * self.n_points
+        for name, part in (("points", slice(0, rows)), ("frame_attitude", slice(rows, rows + 2)),
+                           ("frame_time", slice(rows + 2, rows + 3))):
+            self.DeclareVectorOutputPort(name, part.stop - part.start, released_output(self._released, part),
+                                         prerequisites_of_calc={self.time_ticket(),
+                                                                self.abstract_state_ticket(self._released)})
 
     def _no_points(self) -> np.ndarray:
         rows = np.full((self.n_points, len(POINT_FIELDS)), np.nan)
@@ -212,6 +238,25 @@ class ObstacleSectors(LeafSystem):
             rows[valid, 3] = 1.0
         return rows.ravel()
 
+    def _on_delayed_frame(self, context, state):
+        """The frame through the pipeline (latency): processed unless the worker is busy,
+        its result queued for release."""
+        lat, t = self._latency, context.get_time()
+        busy = state.get_mutable_discrete_state(int(self._busy_until))
+        processed, busy_until, release = pipeline_step(busy.GetAtIndex(0), t - self._offset_s,
+                                                       lat.sectors_compute_s, lat.transfer_s, lat.link_s)
+        if not processed:
+            return
+        busy.SetAtIndex(0, busy_until)
+        discrete = state.get_mutable_discrete_state()
+        self._on_frame(context, discrete)
+        result = np.concatenate([discrete.get_value(int(self._points)),
+                                 discrete.get_value(int(self._frame_attitude)),
+                                 discrete.get_value(int(self._frame_time))])
+        queue = context.get_abstract_state(int(self._released)).get_value().value
+        state.get_mutable_abstract_state(int(self._released)).set_value(
+            SharedValue(queue.push(release, result, t)))
+
     def _on_frame(self, context, discrete_state):
         phi, theta = self._attitude.Eval(context)
         if not (np.isfinite(phi) and np.isfinite(theta)):
@@ -225,3 +270,5 @@ class ObstacleSectors(LeafSystem):
         discrete_state.get_mutable_vector(int(self._points)).SetFromVector(
             self.points_H(depth, phi, theta))
         discrete_state.get_mutable_vector(int(self._frame_attitude)).SetFromVector([phi, theta])
+        discrete_state.get_mutable_vector(int(self._frame_time)).SetAtIndex(
+            0, context.get_time() - self._offset_s)

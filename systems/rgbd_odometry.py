@@ -3,7 +3,8 @@ with the health of the estimate and a checked recovery after a gap.
 
 At every camera frame k:
 
-1. dense photometric odometry (Kerl, Sturm, Cremers, ref. [19]; ``dense_odometry``)
+1. dense RGB-D odometry (Kerl, Sturm, Cremers, ref. [19]; ``dense_odometry``), with its
+   photometric and geometric residuals together (Kerl et al. 2013, ``rgbd_alignment``),
    gives the motion T_{C_k C_{k-1}} of the camera between frames, started from the
    motion predicted by the gyro rotation and the IMU-propagated velocity (an initial
    guess beyond what DVO does);
@@ -13,11 +14,11 @@ At every camera frame k:
    lever arm omega_hat x ^Q p_C and rotates into Q, eq. 13 rotates into H with
    phi_hat, theta_hat.
 
-Where the colour image has no texture (the photometric alignment fails with 'no
-texture'), the frames are aligned by their depths (``systems/depth_alignment.py``,
-point-to-plane, ``depth_fallback``); such a frame must also pass the recovery gate
-below against the IMU-propagated velocity, and a frame is a reference when its texture
-or its depth structure can align the next one.
+Where the colour image has no texture, the depth term alone aligns the frames (with the
+photometric alignment alone, ``depth_weight_dn_per_m: null``, the fallback does:
+``systems/depth_alignment.py``, point-to-plane, ``depth_fallback``); such a frame must
+also pass the recovery gate below against the IMU-propagated velocity, and a frame is a
+reference when its texture or its depth structure can align the next one.
 
 IMU propagation (between accepted frames), from the 500 Hz preintegration
 (``systems/imu_preintegration.py``: the yaw psi of H and the summed acceleration V in a
@@ -85,11 +86,13 @@ from pydrake.systems.sensors import ImageDepth32F, ImageRgba8U
 
 from systems.camera_velocity import (v_C_from_v_Q, v_Ck_from_camera_poses, v_H_from_camera_poses,
                                      v_Q_from_v_C, yaw_change_from_camera_poses)
-from systems.dense_odometry import DenseOdometryParams, estimate_motion_prepared, prepare_frame
-from systems.depth_alignment import DepthAlignmentParams, depth_usable, estimate_motion_depth
+from systems.dense_odometry import DenseOdometryParams, prepare_frame
+from systems.depth_alignment import DepthAlignmentParams, depth_usable
+from systems.frame_pipeline import ProcessingLatencyParams, ReleaseQueue, pipeline_step, released_output
 from systems.frames import rotate_z, so3_exp, v_H_from_v_Q, v_Q_from_v_H
 from systems.inertial_aiding import drag_aided, drag_offset, drag_velocity, floor_aided
 from systems.one_euro_filter import OneEuroParams, one_euro_rotation, one_euro_vector
+from systems.rgbd_alignment import align_frames
 from systems.shared_value import SharedValue
 
 
@@ -100,13 +103,19 @@ class RgbdOdometryParams:
 
     dense: DenseOdometryParams = field(default_factory=DenseOdometryParams)
     depth_fallback: bool = True
-    """Where the colour image has no texture (the photometric alignment fails with 'no
-    texture'), align the frames by their depths instead (``systems/depth_alignment.py``):
+    """With the photometric alignment alone (``depth_weight_dn_per_m: null``): where the
+    colour image has no texture (it fails with 'no texture'), align the frames by their
+    depths instead (``systems/depth_alignment.py``):
     the room's shape keeps the estimate while the view is blank. Such a frame must also
     pass the recovery gate against the IMU-propagated velocity (a depth alignment that
     slides along a weakly constrained direction is rejected)."""
     depth: DepthAlignmentParams = field(default_factory=DepthAlignmentParams)
-    """The depth alignment of the fallback."""
+    """The depth alignment (of the joint alignment's geometric term, or of the fallback)."""
+    depth_weight_dn_per_m: float | None = 2000.0
+    """lambda: align by the photometric and the geometric (point-to-plane) residuals
+    together, the depth residual weighted by this [grey levels per m]
+    (``systems/rgbd_alignment.py``; Kerl et al., IROS 2013); None: photometric alone,
+    with the depth fallback where it finds no texture."""
     position_filter: OneEuroParams = field(
         default_factory=lambda: OneEuroParams(min_cutoff_hz=4.0, beta=2.0, d_cutoff_hz=4.0))
     """1-euro filter of ^{C_0} p_{C_k} (ref. [20]); a higher cut-off than the 1 Hz default
@@ -171,7 +180,8 @@ class RgbdOdometryParams:
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise ValueError(f"velocity_source.{name} must be positive, "
                                  f"got {getattr(self, name)!r}")
-        for name in ("yaw_rate_bias_time_constant_s", "drag_time_constant_s", "floor_aiding_rad_per_s"):
+        for name in ("yaw_rate_bias_time_constant_s", "drag_time_constant_s", "floor_aiding_rad_per_s",
+                     "depth_weight_dn_per_m"):
             tau = getattr(self, name)
             if tau is not None and not (np.isfinite(tau) and tau > 0):
                 raise ValueError(f"velocity_source.{name} must be positive or null, got {tau!r}")
@@ -222,14 +232,17 @@ class _OdometryMemory:
     v_C: np.ndarray = field(default_factory=lambda: np.zeros(3))  # ^{C_k} v of the last frame
     imu_last: np.ndarray = None  # the preintegration's (psi, V, skipped) at the last frame
     tilt_last: tuple = (0.0, 0.0)  # (phi_hat, theta_hat) at the last frame [rad]
+    busy_until: float = -np.inf  # with processing latency: the worker's end of processing [s]
 
 
 # discrete state layout: ^H v_hat_Q, valid flag, failure count, sigma_v, time since the
 # last trusted frame, acceleration-bias estimate b_hat (H), yaw-rate bias b_psi, offset
 # b_drag of the specific force's x, y in Q
 _V, _VALID, _FAILURES, _SIGMA, _SINCE, _BIAS, _YAW_BIAS = slice(0, 3), 3, 4, 5, 6, slice(7, 10), 10
-# + the floor aiding's d_hat (NaN: not referenced) and b_f
-_DRAG_BIAS, _FLOOR, _FLOOR_BIAS = slice(11, 13), 13, 14
+# + the floor aiding's d_hat (NaN: not referenced) and b_f, the count of dropped frames
+_DRAG_BIAS, _FLOOR, _FLOOR_BIAS, _DROPPED = slice(11, 13), 13, 14, 15
+#: the part of the state a frame's result publishes (released after the latency)
+_PUBLISHED = slice(0, _YAW_BIAS + 1)
 _OUTPUTS = (("v_hat", _V), ("valid", slice(_VALID, _VALID + 1)),
             ("odometry_failures", slice(_FAILURES, _FAILURES + 1)),
             ("sigma_v", slice(_SIGMA, _SIGMA + 1)), ("time_since_frame", slice(_SINCE, _SINCE + 1)),
@@ -257,6 +270,7 @@ class RgbdOdometry(LeafSystem):
         - time_since_frame
         - accel_bias_hat
         - psi_dot_bias_hat
+        - dropped_frames
 
     ``depth_image`` in metres with NaN for invalid pixels (``DepthNoiseModel``);
     ``omega_hat``: ^Q omega_hat_Q [rad/s]; ``phi_theta_hat`` [rad]; ``imu_integral``:
@@ -267,15 +281,26 @@ class RgbdOdometry(LeafSystem):
     and accepted); ``odometry_failures`` (count; frames that did not arrive — images of
     the wrong size, e.g. empty — count as failed); ``sigma_v`` [m/s] and
     ``time_since_frame`` [s] (module docstring); ``accel_bias_hat``: b_hat [m/s^2, H];
-    ``psi_dot_bias_hat``: b_psi [rad/s] (module docstring).
+    ``psi_dot_bias_hat``: b_psi [rad/s] (module docstring). ``dropped_frames``: frames
+    the busy pipeline dropped (``systems/frame_pipeline.py``; 0 without ``latency``).
+
+    With ``latency`` (``ProcessingLatencyParams``), a frame is processed at its capture
+    (the event, ``offset_s`` after it, with the onboard data of that instant) unless the
+    pipeline is busy, and its outputs appear at its release time: until then the
+    previous frame's are held. A dropped frame changes nothing but ``dropped_frames``;
+    the next processed one is differentiated over the capture interval between the two.
     """
 
     def __init__(self, params: RgbdOdometryParams, K: np.ndarray, width: int, height: int,
                  period_s: float, offset_s: float, R_QC: np.ndarray, p_QC: np.ndarray,
-                 imu_period_s: float, drag_per_mass_1ps: float | None = None):
+                 imu_period_s: float, drag_per_mass_1ps: float | None = None,
+                 latency: ProcessingLatencyParams | None = None):
         super().__init__()
         params.validate()
+        if latency is not None:
+            latency.validate()
         self.params, self.period_s, self.imu_period_s = params, period_s, imu_period_s
+        self._offset_s, self._latency = offset_s, latency
         self._K = np.asarray(K, dtype=float)
         self._R_QC, self._p_QC = np.asarray(R_QC, dtype=float), np.asarray(p_QC, dtype=float)
         self._image_shape = (height, width)
@@ -289,17 +314,34 @@ class RgbdOdometry(LeafSystem):
         self._drag = drag_per_mass_1ps if params.drag_time_constant_s is not None else None
         self._memory = self.DeclareAbstractState(AbstractValue.Make(SharedValue(_OdometryMemory())))
         self._floor = self.DeclareVectorInputPort("floor_point", 4)
-        initial = np.zeros(_FLOOR_BIAS + 1)
+        initial = np.zeros(_DROPPED + 1)
         initial[_FLOOR] = np.nan
         initial[_SIGMA] = params.sigma_odometry_mps
         self._estimate = self.DeclareDiscreteState(initial)
+        if latency is not None:
+            self._released = self.DeclareAbstractState(AbstractValue.Make(
+                SharedValue(ReleaseQueue.start(initial[_PUBLISHED]))))
         self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, offset_s, self._on_frame)
         for name, rows in _OUTPUTS:
-            self.DeclareVectorOutputPort(name, rows.stop - rows.start, self._slice_output(rows),
-                                         prerequisites_of_calc={self.xd_ticket()})
+            self.DeclareVectorOutputPort(name, rows.stop - rows.start, self._output(rows),
+                                         prerequisites_of_calc=self._output_tickets())
+        self.DeclareVectorOutputPort("dropped_frames", 1, self._state_output(slice(_DROPPED, _DROPPED + 1)),
+                                     prerequisites_of_calc={self.xd_ticket()})
+
+    def _output_tickets(self) -> set:
+        """What the published outputs depend on: the state, or the release queue and time."""
+        if self._latency is None:
+            return {self.xd_ticket()}
+        return {self.time_ticket(), self.abstract_state_ticket(self._released)}
+
+    def _output(self, rows):
+        """An output's calc: from the state, or the latest released result (latency)."""
+        if self._latency is None:
+            return self._state_output(rows)
+        return released_output(self._released, rows)
 
     @staticmethod
-    def _slice_output(rows):
+    def _state_output(rows):
         def calc(context, output):
             output.SetFromVector(context.get_discrete_state_vector().value()[rows])
         return calc
@@ -307,11 +349,30 @@ class RgbdOdometry(LeafSystem):
     def _on_frame(self, context, state):
         memory = context.get_abstract_state(int(self._memory)).get_value().value
         estimate = state.get_mutable_discrete_state(int(self._estimate)).get_mutable_value()
+        release = None
+        if self._latency is not None:
+            processed, busy_until, release = self._pipeline(context, memory)
+            if not processed:
+                estimate[_DROPPED] += 1
+                return
+            memory = replace(memory, busy_until=busy_until)
         integral = self._imu.Eval(context).copy()
         imu = self._imu_estimates(context)
         next_memory = replace(self._next_memory(context, memory, estimate, integral, imu),
                               imu_last=integral, tilt_last=imu[1:])
         state.get_mutable_abstract_state(int(self._memory)).set_value(SharedValue(next_memory))
+        if release is not None:
+            queue = context.get_abstract_state(int(self._released)).get_value().value
+            state.get_mutable_abstract_state(int(self._released)).set_value(SharedValue(
+                queue.push(release, estimate[_PUBLISHED], context.get_time())))
+
+    def _pipeline(self, context, memory: _OdometryMemory) -> tuple[bool, float, float]:
+        """(processed, busy until, release time) of this frame (``frame_pipeline``)."""
+        lat = self._latency
+        t_capture = context.get_time() - self._offset_s
+        frame = int(round(t_capture / self.period_s))
+        return pipeline_step(memory.busy_until, t_capture, lat.odometry_compute_s(frame),
+                             lat.transfer_s, lat.link_s)
 
     def _next_memory(self, context, memory: _OdometryMemory, estimate: np.ndarray,
                      integral: np.ndarray, imu: tuple) -> _OdometryMemory:
@@ -511,19 +572,15 @@ class RgbdOdometry(LeafSystem):
         return replace(memory, T_C0_Ck=T_C0_Ck), tracked, by_depth
 
     def _align(self, reference, frame, guess: np.ndarray):
-        """(result, aligned by depth): T_cur_ref of ``frame`` from the photometric
-        alignment, or from the depths where the view has no texture and the fallback is
-        on."""
+        """(result, aligned by depth alone): T_cur_ref of ``frame`` (``align_frames``)."""
         p = self.params
-        result = estimate_motion_prepared(reference, frame, p.dense, guess)
-        if result.reason == "no texture" and p.depth_fallback:
-            return estimate_motion_depth(reference, frame, p.dense, p.depth, guess), True
-        return result, False
+        return align_frames(reference, frame, p.dense, p.depth, p.depth_fallback, p.depth_weight_dn_per_m, guess)
 
     def _usable_as_reference(self, frame) -> bool:
-        """Frames are aligned to ``frame`` by texture, or by depth with the fallback on."""
+        """Frames are aligned to ``frame`` by texture, or by depth (jointly or as the fallback)."""
         p = self.params
-        return frame.usable_as_reference() or (p.depth_fallback and depth_usable(frame, p.dense, p.depth))
+        by_depth = p.depth_fallback or p.depth_weight_dn_per_m is not None
+        return frame.usable_as_reference() or (by_depth and depth_usable(frame, p.dense, p.depth))
 
     def _propagated_step(self, memory: _OdometryMemory, omega: np.ndarray, dt: float) -> np.ndarray:
         """T_{C_k C_{k-1}} predicted from the gyro rotation Exp(omega dt) and the last

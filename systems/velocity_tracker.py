@@ -6,7 +6,10 @@ attitude controller turns them into roll/pitch torques; the yaw rate is tracked 
 the yaw torque; a mixer maps thrust and torques to the four propeller thrusts.
 
 The integral term integrates the *velocity* error (position is unobservable without
-SLAM, Sec. III). Everything runs at one discrete rate on the onboard estimates
+SLAM, Sec. III). It is also what takes up a thrust error (a nominal mass or thrust
+constant off the vehicle's, ``uavdiagram/model_mismatch.py``), and it does so by
+accumulating it: the vehicle moves by the integrated velocity error, Delta a / k_i
+(0.7 m for 7 % of the weight at k_i = 1), while it builds. Everything runs at one discrete rate on the onboard estimates
 (^H v_hat_Q, phi_hat, theta_hat, ^Q omega_hat_Q); no ground truth enters.
 
 The system is a ``TemplateSystem`` written with AutoDiff-safe maths so that Drake's
@@ -50,7 +53,12 @@ class VelocityTrackerParams:
     derivative_time_constant_s: float = 0.03
     """Low-pass time constant of the derivative term [s]."""
     integral_limit_m: float = 0.5
-    """Bound on each component of the integrated velocity error [m] (anti-windup)."""
+    """Bound on the horizontal components of the integrated velocity error [m] (anti-windup)."""
+    vertical_integral_limit_m: float = 1.5
+    """Bound on its vertical component [m]: k_i,z times it (1.5 m/s^2) holds a thrust
+    error of up to 15 % of the weight (the nominal mass and the rotors' thrust constant
+    each a few per cent off the plant's, ``uavdiagram/model_mismatch.py``); 0.5 m held
+    only 5 %, and a take-off with 7 % stalled below its height (0.91 m of 1.0 for 10 s)."""
     max_tilt_deg: float = 25.0
     """Largest commanded tilt of the thrust from the vertical [deg]."""
     max_vertical_accel_mps2: float = 4.0
@@ -76,6 +84,9 @@ class VelocityTrackerParams:
             raise ValueError(f"tracker.period_s must be positive, got {self.period_s!r}")
         if not 0.0 < self.max_tilt_deg < 80.0:
             raise ValueError("tracker.max_tilt_deg must lie in (0, 80)")
+        for name in ("integral_limit_m", "vertical_integral_limit_m"):
+            if not (math.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"tracker.{name} must be positive [m], got {getattr(self, name)!r}")
 
 
 @dataclass
@@ -241,8 +252,8 @@ def VelocityTracker_(T):
             if ok and failsafe < FAILSAFE_HOLD:
                 for i in range(3):
                     if not saturated[i]:
-                        x[_I_V.start + i] = clip(x[_I_V.start + i] + dt * (v_r[i] - v_hat[i]),
-                                                 -p.integral_limit_m, p.integral_limit_m)
+                        limit = p.vertical_integral_limit_m if i == 2 else p.integral_limit_m
+                        x[_I_V.start + i] = clip(x[_I_V.start + i] + dt * (v_r[i] - v_hat[i]), -limit, limit)
             # Gravity compensation: thrust vector f = m (a_d - g e_z), thrust along -z_Q.
             m = veh.mass_kg
             f_x, f_y, f_z = m * a_x, m * a_y, m * (a_z - GRAVITY)

@@ -26,10 +26,12 @@ OUTPUTS = ("velocity_H.png", "yaw_rate.png", "distances.png", "haptic.png", "hap
 def short_run(tmp_path_factory):
     """The paper's arena run (scenarios/arena.yaml) shortened to 10 s: take-off at 2 s
     (after the attitude filter's ground alignment), the hand pushes the handle forward
-    from 5 s, pan-scanning from the take-off."""
+    from 5 s, pan-scanning from the take-off; in the ideal_sensing profile, whose
+    take-off is done by 5 s (with the models' mismatch the vertical integral takes
+    longer; the whole realistic arena is flown by tests/test_paper_runs.py)."""
     out = tmp_path_factory.mktemp("run")
     code = main(["run", str(SCENARIOS_DIR / "arena.yaml"), "--out", str(out), "--duration", "10",
-                 "--quiet", "--set", "visual_feedback.snapshot_times_s=[7]"])
+                 "--quiet", "--profile", "ideal_sensing", "--set", "visual_feedback.snapshot_times_s=[7]"])
     assert code == 0
     return out
 

@@ -6,10 +6,12 @@ import numpy as np
 import pytest
 
 from systems.flight_supervisor import FlightMode
-from uavdiagram.config import NO_CAMERA, load_scenario
+from uavdiagram.config import NO_CAMERA, PROFILES, load_scenario
 from uavdiagram.run import simulate
 
-FAST = NO_CAMERA + ("output.recording=false",
+# the loop's mechanisms with the plant's exact models (ideal_sensing); the realistic
+# profile's take-off and hover: test_take_off_and_hover_with_the_models_mismatched
+FAST = NO_CAMERA + PROFILES["ideal_sensing"] + ("output.recording=false",
         "supervisor.takeoff_time_s=0.5")
 
 
@@ -129,3 +131,20 @@ def test_nan_from_imu_and_velocity_never_reaches_the_rotors():
     assert result.metrics["nan_events"] >= 100  # 0.2 s + 0.1 s of IMU, 0.3 s of velocity at 500 Hz
     _, p = _window(result.signals["true_position"], 4.5, 8.0)
     assert np.all(np.abs(p[:, 2] - 1.0) < 0.15), "the fallback keeps the vehicle flying"
+
+
+def test_take_off_and_hover_with_the_models_mismatched():
+    # the scenario's default realism: the tracker's mass 3 % and the rotors' thrust
+    # constant 4 % off the plant's (seed 0: +3 % and +4 %, the thrust 7 % above what the
+    # tracker means; with the old 0.5 m integral bound the take-off never reached FLYING)
+    result = simulate(load_scenario(None, NO_CAMERA + ("output.recording=false", "supervisor.takeoff_time_s=0.5",
+                                                       "duration_s=12")))
+    mode, z = result.signals["mode"], result.signals["body_state"]
+    assert (mode.data[:, 0] == 2).any(), "the take-off reaches FLYING"
+    assert result.metrics["nan_events"] == 0
+    # the velocity loop's integral takes up the thrust error, moving the vehicle by the
+    # integrated velocity error (measured: 1.41 m at 12 s, creeping up 0.01 m/s): no
+    # height is held without a position reference
+    hover = z.data[z.t > 4.0, 6]
+    assert np.all(np.abs(hover - 1.0) < 0.5)
+    assert np.all(np.abs(np.diff(hover)) / np.diff(z.t[z.t > 4.0]) < 0.15)

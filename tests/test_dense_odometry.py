@@ -98,6 +98,23 @@ def test_known_motion_recovered(camera, pairs, name):
     assert np.sqrt(np.diag(result.covariance)).max() < 0.01
 
 
+@pytest.mark.parametrize("name", sorted(VIEWS))
+def test_an_exposure_step_is_compensated(camera, pairs, name):
+    # the current frame 1/2 EV brighter: the auto exposure's step after a 1 EV change of
+    # the view (half the error per frame, systems/color_noise.py)
+    g0, d0, g1, d1, T_true = pairs[name]
+    brighter = np.clip(np.rint(g1 * 2 ** 0.5), 0, 255).astype(np.uint8)
+    steady = _errors(estimate_motion(g0, d0, g1, camera.K, current_depth=d1).T_cur_ref, T_true)[0]
+    errors = {}
+    for compensate in (True, False):
+        params = DenseOdometryParams(exposure_compensation=compensate)
+        result = estimate_motion(g0, d0, brighter, camera.K, params, current_depth=d1)
+        errors[compensate] = _errors(result.T_cur_ref, T_true)[0] if result.valid else np.inf
+    # measured: 0.22-0.30 mm with the gain as without the step; 2.2-91 mm without it
+    assert errors[True] < 1.5 * steady and errors[True] < 5e-4, (errors, steady)
+    assert errors[False] > 5 * errors[True], errors
+
+
 def test_noisy_depth_still_accurate(camera, pairs):
     """Structured-light depth noise and quantisation (systems/depth_noise.py)."""
     g0, d0, g1, d1, T_true = pairs["north_wall"]

@@ -89,11 +89,16 @@ def test_normals_by_hand():
     depth = np.full((20, 30), 2.0, np.float32)
     depth[:, 15:] = 3.0  # a step of 1 m between columns 14 and 15
     P = back_project(depth, K)
-    n = surface_normals(P, DEPTH)
-    assert np.all(np.isnan(n[:, 0, :])) and np.all(np.isnan(n[:, :, 0]))
-    np.testing.assert_allclose(n[:, 5, 5], [0.0, 0.0, -1.0], atol=1e-6)
-    assert np.all(np.isnan(n[:, 5, 14])) and np.all(np.isnan(n[:, 5, 15]))
+    X, n = surface_normals(P, 1, DEPTH)  # the interior pixels: (row, col) at [:, row - 1, col - 1]
+    assert X.shape == n.shape == (3, 18, 28)
+    np.testing.assert_allclose(n[:, 4, 4], [0.0, 0.0, -1.0], atol=1e-6)
+    assert np.all(np.isnan(n[:, 4, 13])) and np.all(np.isnan(n[:, 4, 14]))  # beside the edge
+    np.testing.assert_allclose(X[:, 4, 4], P[:, 5, 5])
     np.testing.assert_allclose(P[:, 0, 0], [2.0 * (0 - K[0, 2]) / F, 2.0 * (0 - K[1, 2]) / F, 2.0], rtol=1e-6)
+    # every other pixel: the same normals where the grid meets them
+    X2, n2 = surface_normals(P, 2, DEPTH)
+    np.testing.assert_array_equal(X2, X[:, ::2, ::2])
+    np.testing.assert_array_equal(n2, n[:, ::2, ::2])
 
 
 def test_structure_ratio_by_hand():

@@ -1,5 +1,6 @@
 """The failsafe in the closed loop (the supervisor's HOLD and FAILSAFE_LANDING on the
-odometry's health): a textureless view in flight is held, not flown into, and the
+odometry's health): a blinded camera in flight (no texture and no depth: nothing
+left to align, by the image or by the room's shape) is held, not flown into, and the
 flight resumes once the odometry is trusted again; a loss that lasts lands. A short
 version of the fault table's cases (``analysis/fault_table.py``), in one flight."""
 
@@ -11,13 +12,14 @@ from uavdiagram.config import load_scenario
 from uavdiagram.run import simulate
 from uavdiagram.world import SCENARIOS_DIR
 
-TEXTURELESS = "{{signal: camera.color_image, start_s: {start}, end_s: {end}, value: 128}}"
+TEXTURELESS = ("{{signal: camera.color_image, start_s: {start}, end_s: {end}, value: 128}}, "
+               "{{signal: camera.depth_image, start_s: {start}, end_s: {end}, value: .nan}}")
 
 
 @pytest.fixture(scope="module")
 def flight():
-    """The arena (haptic operator, odometry, pan on) flying north at 0.2 m/s: the view
-    textureless from 9 to 11.5 s, and again from 13 s on, with a 2.5 s hold limit and a
+    """The arena (haptic operator, odometry, pan on) flying north at 0.2 m/s: the camera
+    blind from 9 to 11.5 s, and again from 13 s on, with a 2.5 s hold limit and a
     0.3 m/s failsafe descent."""
     config = load_scenario(SCENARIOS_DIR / "arena.yaml", (
         "duration_s=22", "output.recording=false", "supervisor.hold_timeout_s=2.5",
@@ -35,7 +37,7 @@ def _episodes(result, mode: FlightMode) -> list[tuple[float, float]]:
 
 
 @pytest.mark.xdist_group("failsafe_flight")
-def test_a_textureless_view_is_held_the_flight_resumes_and_a_lasting_loss_lands(flight):
+def test_a_blinded_camera_is_held_the_flight_resumes_and_a_lasting_loss_lands(flight):
     m = flight.metrics
     assert (m["failsafe_holds"], m["failsafe_landings"], m["collisions"]) == (2, 1, 0)
     (hold_start, hold_end), (second_hold, _) = _episodes(flight, FlightMode.HOLD)
@@ -50,7 +52,9 @@ def test_a_textureless_view_is_held_the_flight_resumes_and_a_lasting_loss_lands(
     speed = np.linalg.norm(s["true_v_H"].data, axis=1)
     first = (s["true_v_H"].t >= 9.0) & (s["true_v_H"].t <= hold_end)
     assert speed[first].max() < 0.5
-    assert m["height_error_max_m"] < 0.2
+    # blind, the floor's depth no longer aids the vertical velocity either (measured:
+    # 0.34 m over the 7 s on the IMU alone; 0.2 m held while a textureless view kept it)
+    assert m["height_error_max_m"] < 0.45
     assert m["max_velocity_error_outside_faults_mps"] < 0.5
 
 

@@ -7,13 +7,13 @@ import numpy as np
 import pytest
 
 from analysis.yaw_loop import fit_sinusoid
-from uavdiagram.config import NO_CAMERA, load_scenario
+from uavdiagram.config import NO_CAMERA, PROFILES, load_scenario
 from uavdiagram.run import simulate
 
 PUSH_Q_X = 0.045  # m, intended; the centring spring K_f makes the hand hold ~0.039 m
 PUSH = (f"operator.hand_script=[{{t: 0, q: [0, 0, 0]}}, {{t: 4.5, q: [0, 0, 0]}},"
         f" {{t: 5.0, q: [{PUSH_Q_X}, 0, 0]}}]")
-BASE = NO_CAMERA + ("output.recording=false",
+BASE = NO_CAMERA + PROFILES["ideal_sensing"] + ("output.recording=false",
         "supervisor.takeoff_time_s=1.5", "operator=!HapticOperator {}", PUSH,
         # nose 45 deg left of +x_W, so that alpha (the camera, 45 deg right) points along +x_W
         "vehicle.initial_position_m=[-4.0, 1.5, 0.0]", "vehicle.initial_yaw_deg=-45")

@@ -14,7 +14,7 @@ pushed back to 0.53 m by 14.0 s)."""
 import numpy as np
 import pytest
 
-from uavdiagram.config import load_scenario
+from uavdiagram.config import PROFILES, load_scenario
 from uavdiagram.run import simulate
 
 #: The memory test isolates the map's memory: the camera's 45 deg wedge fixed (no
@@ -23,7 +23,9 @@ from uavdiagram.run import simulate
 #: test_unseen_space.py and analysis/unseen_table.py).
 MEMORY_ONLY = ["reference.generator.pan_scanning=false", "obstacles.no_data_go=true"]
 
-PUSH_AT_THE_COLUMN = [
+# the avoidance's mechanisms with ideal sensing (the realistic profile flies the whole
+# arena and office in tests/test_paper_runs.py)
+PUSH_AT_THE_COLUMN = [*PROFILES["ideal_sensing"],
     "output.recording=false", "duration_s=14",
     "operator=!HapticOperator {}", "supervisor.takeoff_time_s=2.0",
     "vehicle.initial_position_m=[-2.5, -0.2, 0.0]", "vehicle.initial_yaw_deg=-45",
@@ -113,7 +115,7 @@ def test_pan_scanning_widens_the_map():
 COLUMN_CENTRE_W = np.array([0.3, -0.2])
 CAMERA_AZIMUTH_DEG, CAMERA_HALF_FOV_DEG = 45.0, 22.5
 
-SIDEWAYS_AFTER_A_TURN = [
+SIDEWAYS_AFTER_A_TURN = [*PROFILES["ideal_sensing"], 
     "output.recording=false", "duration_s=11",
     "supervisor.takeoff_time_s=1.0", *MEMORY_ONLY,
     # the column 1.6 m away, 45 deg right of the nose: in the middle of the camera's view
@@ -153,7 +155,7 @@ def test_sideways_approach_from_memory_does_not_collide(sideways_after_a_turn):
 #: flying at 0.3 m/s along the camera's axis (45 deg right of the nose: +x_W) into the
 #: open arena, which the camera sees ahead
 DEPTH_FAULTS_SPEED_MPS = 0.3
-DEPTH_FAULTS = [
+DEPTH_FAULTS = [*PROFILES["ideal_sensing"], 
     "output.recording=false", "duration_s=11.5", "supervisor.takeoff_time_s=1.0",
     "vehicle.initial_position_m=[-4.0, 1.5, 0.0]", "vehicle.initial_yaw_deg=-45",
     "operator.script=[{t: 0, v: [0,0,0], psi_dot: 0}, {t: 2.5, v: [0.2121,0.2121,0], psi_dot: 0}]",

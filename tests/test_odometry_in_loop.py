@@ -5,7 +5,7 @@ flagged and counted without a NaN or a crash."""
 import numpy as np
 import pytest
 
-from uavdiagram.config import load_scenario
+from uavdiagram.config import PROFILES, load_scenario
 from uavdiagram.run import simulate
 from uavdiagram.world import SCENARIOS_DIR
 
@@ -19,8 +19,9 @@ SHORT = ("duration_s=9", "output.recording=false", "supervisor.takeoff_time_s=1.
          "operator.script=[{t: 0, v: [0, 0, 0]}, {t: 5, v: [0.4, 0, 0]}]")
 
 
-def _fly(*overrides):
-    return simulate(load_scenario(SCENARIOS_DIR / "arena_scripted.yaml", SHORT + overrides))
+def _fly(*overrides, profile="ideal_sensing"):
+    """The short flight; the mechanisms with ideal sensing unless ``profile`` says otherwise."""
+    return simulate(load_scenario(SCENARIOS_DIR / "arena_scripted.yaml", PROFILES[profile] + SHORT + overrides))
 
 
 def _window(signal, t0, t1):
@@ -41,6 +42,15 @@ def test_odometry_velocity_matches_the_truth_in_flight():
     assert result.metrics["collisions"] == 0
     v = _window(result.signals["true_v_H"], 7.5, 9.0)
     assert np.all(np.abs(v[:, 0] - 0.4) < 0.08), "the commanded 0.4 m/s is flown on the estimate"
+
+
+def test_odometry_behind_the_latency_matches_the_truth_with_realistic_sensing():
+    # colour noise and auto exposure, 45 ms (median) to the result with frames dropped,
+    # the calibration 1.5 deg and 5 mm off (the realism section's defaults), 10 s
+    result = _fly("duration_s=10", profile="realistic")
+    assert result.metrics["velocity_estimate_rmse_airborne_mps"] < 0.05
+    assert result.signals["odometry_dropped_frames"].data[-1, 0] >= 1
+    assert result.metrics["nan_events"] == 0
 
 
 def test_outages_are_flagged_counted_and_bridged(outage):

@@ -15,7 +15,7 @@ from uavdiagram.yaw_loop_model import build_yaw_loop, response
 
 
 def test_resolve_fills_the_derived_values_and_turns_their_switches_off():
-    loaded = load_scenario(None, ("reference.generator.omega=0.8",))
+    loaded = load_scenario(None, ("reference.generator.omega=0.8", "realism=null"))
     resolved = resolve(loaded)
     generator = resolved.reference.generator
     assert generator.alpha_0 == pytest.approx(math.radians(45.0))  # the camera 45 deg right

@@ -21,18 +21,22 @@ def _metrics(**changes) -> dict:
     return m
 
 
-def test_the_table_has_one_row_per_metric_with_both_runs():
-    table = results_table(_metrics(), _metrics(seed=3, min_true_obstacle_distance_m=0.5236), jobs=2)
+def test_the_table_has_one_row_per_metric_and_a_column_per_run():
+    table = results_table({"arena": _metrics(), "office": _metrics(seed=3, min_true_obstacle_distance_m=0.5236),
+                           "arena, ideal_sensing": _metrics(min_true_obstacle_distance_m=0.4401)}, jobs=2)
     lines = table.splitlines()
-    assert lines[0].startswith("Runs: arena seed 1, office seed 3;") and "2 run(s) at a time" in lines[0]
+    assert lines[0].startswith("Runs: arena seed 1, office seed 3, arena, ideal_sensing seed 1;")
+    assert "2 run(s) at a time" in lines[0]
+    assert lines[2] == "| metric | arena | office | arena, ideal_sensing | the paper |"
+    assert lines[3] == "|---|---|---|---|---|"
     rows = [line for line in lines if line.startswith("| `")]
     assert len(rows) == len(ROWS)
-    assert "| `min_true_obstacle_distance_m` (d_safe 0.45) | 0.456 | 0.524 |" in table
+    assert "| `min_true_obstacle_distance_m` (d_safe 0.45) | 0.456 | 0.524 | 0.440 |" in table
     assert "| 13.8 s, 1.03 % |" in table and "3.6 N at 46.0 s" in table
 
 
 def test_an_undefined_metric_is_a_dash_and_seeds_give_a_range():
-    table = results_table(_metrics(pan_convergence_s=math.nan), _metrics())
+    table = results_table({"arena": _metrics(pan_convergence_s=math.nan), "office": _metrics()})
     assert "| —, 1.03 % |" in table
     seeds = seed_table([_metrics(), _metrics(seed=2, min_true_obstacle_distance_m=0.432),
                         _metrics(seed=3, operator_view_residual_yaw_deg=None)])

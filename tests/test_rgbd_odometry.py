@@ -46,12 +46,14 @@ class Rig:
     """One RgbdOdometry, fed by its IMU preintegration, stepped frame by frame with fixed
     inputs."""
 
-    def __init__(self, R_QC=np.eye(3), p_QC=np.zeros(3), gyro_initial_guess=True, drag=None, **health):
+    def __init__(self, R_QC=np.eye(3), p_QC=np.zeros(3), gyro_initial_guess=True, drag=None, latency=None,
+                 **health):
         # these small images are tracked down to full resolution
         params = RgbdOdometryParams(dense=DenseOdometryParams(finest_level=0),
                                     gyro_initial_guess=gyro_initial_guess, **health)
         builder = DiagramBuilder()
-        self.system = builder.AddSystem(RgbdOdometry(params, K, W, H, 1 / FPS, 0.0, R_QC, p_QC, IMU_DT, drag))
+        self.system = builder.AddSystem(RgbdOdometry(params, K, W, H, 1 / FPS, 0.0, R_QC, p_QC, IMU_DT, drag,
+                                                     latency))
         imu = builder.AddSystem(ImuPreintegration(IMU_DT))
         builder.Connect(imu.get_output_port(), self.system.GetInputPort("imu_integral"))
         for name in ("omega_hat", "phi_theta_hat"):
@@ -79,8 +81,13 @@ class Rig:
         depth.mutable_data[:, :, 0] = depth_value
         self.diagram.GetInputPort("color_image").FixValue(self.root, color)
         self.diagram.GetInputPort("depth_image").FixValue(self.root, depth)
-        self.simulator.AdvanceTo((self.k + 0.5) / FPS)  # fires the frame event at k / FPS
+        out = self.step_to((self.k + 0.5) / FPS)  # fires the frame event at k / FPS
         self.k += 1
+        return out
+
+    def step_to(self, t):
+        """Advances to ``t`` with the inputs as set; the outputs there."""
+        self.simulator.AdvanceTo(t)
         return {name: self.system.GetOutputPort(name).Eval(self.context).copy()
                 for name in ("v_hat", "valid", "odometry_failures", "sigma_v",
                              "time_since_frame", "accel_bias_hat", "psi_dot_bias_hat")}
@@ -277,13 +284,14 @@ def _room_depth(x_C: float) -> np.ndarray:
     return np.minimum.reduce(hits).astype(np.float32)
 
 
-@pytest.mark.parametrize("fallback", [True, False])
-def test_a_blank_view_of_a_room_is_tracked_by_its_depth(fallback):
-    """Texture lost in flight, the room's shape still seen: the depth fallback keeps a
-    valid v_hat (off: every blank frame fails and the estimate runs on the IMU). The
-    first blank frame fails either way: its reference, the last textured frame, is a
-    plane."""
-    rig = Rig(depth_fallback=fallback, **NO_BIAS_LEARNING)
+@pytest.mark.parametrize("weight, fallback", [(2000.0, False), (None, True), (None, False)])
+def test_a_blank_view_of_a_room_is_tracked_by_its_depth(weight, fallback):
+    """Texture lost in flight, the room's shape still seen: the joint alignment's depth
+    term (or, photometric alone, the depth fallback) keeps a valid v_hat (neither: every
+    blank frame fails and the estimate runs on the IMU). The first blank frame fails
+    either way: its reference, the last textured frame, is a plane."""
+    rig = Rig(depth_fallback=fallback, depth_weight_dn_per_m=weight, **NO_BIAS_LEARNING)
+    fallback = fallback or weight is not None
     _fly_right(rig, SPEED, 15)
     blank = np.full((H, W), 128, np.uint8)
     outs = [rig.step(blank, _room_depth(k * SPEED / FPS)) for k in range(15, 40)]

@@ -139,3 +139,15 @@ def test_failsafe_hold_freezes_the_velocity_integrators_and_level_zeroes_the_til
     out = _step(tracker, context, 20)
     np.testing.assert_array_equal(out["attitude_reference"], [0.0, 0.0])
     assert sum(out["rotor_command"]) == pytest.approx(1.0 * (G + 3.0 * 0.1))
+
+
+def test_the_vertical_integral_holds_a_larger_thrust_error_than_the_horizontal():
+    # a steady 0.3 m/s error for 6 s (1.8 m integrated): the horizontal bound stops at
+    # 0.5 m, the vertical one at 1.5 m (15 % of the weight at k_i,z = 1)
+    tracker = VelocityTracker(VelocityTrackerParams(), VEHICLE)
+    context = _tracker_context(tracker, v_r=(0.3, 0.0, 0.3))
+    _step(tracker, context, 3000)
+    integral = context.get_discrete_state(0).value()[:3]
+    assert integral[0] == pytest.approx(0.5) and integral[2] == pytest.approx(1.5)
+    with pytest.raises(ValueError, match="vertical_integral_limit_m"):
+        VelocityTrackerParams(vertical_integral_limit_m=0.0).validate()

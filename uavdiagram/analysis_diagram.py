@@ -17,8 +17,9 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Sine
 
 from systems.ideal_velocity_source import IdealVelocityParams
-from uavdiagram.config import ScenarioConfig, uses_odometry
+from uavdiagram.config import ScenarioConfig, realism_part, uses_odometry
 from uavdiagram.flight_core import add_ideal_velocity_source, add_onboard_estimation, add_tracker
+from uavdiagram.model_mismatch import drawn
 from uavdiagram.signals import from_logs, ground_truth
 from uavdiagram.vehicle import add_actuation_and_imu, load_vehicle
 from uavdiagram.wiring import Wiring
@@ -43,7 +44,8 @@ def simulate_yaw_sine(config: ScenarioConfig, amplitude: float, omega: float, du
     plant, _ = AddMultibodyPlant(config.plant, builder)
     model, R_QC, p_QC = load_vehicle(plant, config.vehicle, config.camera)
     plant.Finalize()
-    vehicle = add_actuation_and_imu(builder, plant, model, config.vehicle, config.imu.period_s, R_QC, p_QC)
+    vehicle = add_actuation_and_imu(builder, plant, model, config.vehicle, config.imu.period_s, R_QC, p_QC,
+                                    drawn(realism_part(config, "model_mismatch"), config.seed))
     enable = w.add("enable", ConstantVectorSource([1.0]))  # hovering, armed from the start
     onboard = add_onboard_estimation(w, config.imu, config.attitude_filter, vehicle, enable.get_output_port())
     # the loop flies on the ideal source: the scenario's own if it uses one, else the defaults

@@ -10,6 +10,7 @@ from pydrake.math import RigidTransform
 from pydrake.systems.framework import OutputPort
 from pydrake.systems.sensors import RgbdSensor
 
+from systems.color_noise import ColorNoiseModel, ColorNoiseParams
 from systems.depth_noise import DepthNoiseModel
 from uavdiagram.config import CameraSettings
 from uavdiagram.rendering import add_render_engine
@@ -29,8 +30,10 @@ class CameraFrames:
     period_s: float
 
 
-def add_camera(w: Wiring, settings: CameraSettings, scene_graph, plant, model) -> CameraFrames:
-    """RgbdSensor on the camera link of ``model`` + the depth model."""
+def add_camera(w: Wiring, settings: CameraSettings, scene_graph, plant, model,
+               color_noise: ColorNoiseParams | None = None) -> CameraFrames:
+    """RgbdSensor on the camera link of ``model`` + the depth model (+ the colour noise
+    and auto exposure, sampled at the same instants)."""
     rgbd = settings.rgbd
     add_render_engine(scene_graph, rgbd.renderer_name)
     color_camera, depth_camera = rgbd.MakeCameras()
@@ -41,10 +44,17 @@ def add_camera(w: Wiring, settings: CameraSettings, scene_graph, plant, model) -
         settings.depth_noise, rgbd.width, rgbd.height, 1.0 / rgbd.fps))
     w.builder.Connect(sensor.color_image_output_port(), depth_noise.GetInputPort("color_image"))
     w.builder.Connect(sensor.depth_image_32F_output_port(), depth_noise.GetInputPort("depth_image"))
+    color_image = depth_noise.GetOutputPort("color_image")
+    if color_noise is not None:
+        noisy = w.add("color_noise", ColorNoiseModel(color_noise, rgbd.width, rgbd.height, 1.0 / rgbd.fps))
+        w.builder.Connect(sensor.color_image_output_port(), noisy.GetInputPort("color_image"))
+        color_image = noisy.GetOutputPort("color_image")
+        w.log("camera_exposure", noisy.GetOutputPort("exposure"), ["exposure", "metered_dn"], "1, DN",
+              period=1.0 / rgbd.fps)
     intrinsics = color_camera.core().intrinsics()
     K = np.array([[intrinsics.focal_x(), 0.0, intrinsics.center_x()],
                   [0.0, intrinsics.focal_y(), intrinsics.center_y()],
                   [0.0, 0.0, 1.0]])
-    return CameraFrames(w.source("camera.color_image", depth_noise.GetOutputPort("color_image")),
+    return CameraFrames(w.source("camera.color_image", color_image),
                         w.source("camera.depth_image", depth_noise.GetOutputPort("depth_image")),
                         K, rgbd.width, rgbd.height, 1.0 / rgbd.fps)

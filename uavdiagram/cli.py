@@ -6,7 +6,7 @@ import sys
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
-from uavdiagram.config import dump_scenario, load_scenario
+from uavdiagram.config import PROFILES, dump_scenario, load_scenario
 from uavdiagram.metrics import metrics_to_json
 
 
@@ -44,6 +44,9 @@ def _parser() -> argparse.ArgumentParser:
         p.add_argument("scenario", help="scenario YAML file")
         p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                        help="override a field, e.g. --set tracker.k_p=[3,3,3] (repeatable)")
+        p.add_argument("--profile", choices=sorted(PROFILES), default="realistic",
+                       help="sensing profile: the scenario as written (realistic) or the labelled "
+                            "best case (ideal_sensing: realism=null); --set applies after it")
 
     run = sub.add_parser("run", formatter_class=formatter,
                          help="simulate a scenario and write its outputs")
@@ -77,7 +80,7 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
-    overrides = list(args.overrides)
+    overrides = [*PROFILES[args.profile], *args.overrides]
     if getattr(args, "duration", None) is not None:
         overrides.append(f"duration_s={args.duration}")
     try:

@@ -22,6 +22,8 @@ from pydrake.systems.analysis import SimulatorConfig
 from pydrake.systems.sensors import CameraConfig
 
 from systems.attitude_filter import AttitudeFilterParams
+from systems.color_noise import ColorNoiseParams
+from systems.frame_pipeline import ProcessingLatencyParams
 from systems.depth_noise import DepthNoiseParams
 from systems.flight_supervisor import SupervisorParams
 from systems.ideal_velocity_source import IdealVelocityParams
@@ -40,6 +42,7 @@ from systems.reference_generator import ReferenceGeneratorParams
 from systems.rgbd_odometry import RgbdOdometryParams
 from systems.velocity_script import VelocityCommand
 from systems.velocity_tracker import VelocityTrackerParams
+from uavdiagram.model_mismatch import ModelMismatchParams
 from uavdiagram.vehicle import VehicleConfig
 from uavdiagram import scenario_yaml
 from uavdiagram.world import SCENARIOS_DIR, WorldConfig
@@ -244,6 +247,29 @@ class VisualFeedbackConfig:
 
 
 @dataclass
+class RealismConfig:
+    """What separates the simulated sensing and models from the best case, each part on
+    by default (null: off; ``realism: null``, the ``ideal_sensing`` profile, turns all
+    off): the colour camera's noise and auto exposure, the off-board processing's latency
+    with its frame drops, and the onboard models' mismatch with the plant."""
+
+    color_noise: Optional[ColorNoiseParams] = field(default_factory=ColorNoiseParams)
+    """Shot and read noise, auto exposure (``systems/color_noise.py``)."""
+    processing_latency: Optional[ProcessingLatencyParams] = field(default_factory=ProcessingLatencyParams)
+    """USB transfer, compute time, radio link; frames dropped while busy
+    (``systems/frame_pipeline.py``)."""
+    model_mismatch: Optional[ModelMismatchParams] = field(default_factory=ModelMismatchParams)
+    """The tracker's mass, inertia, thrust constant and the estimator's camera extrinsics
+    (``uavdiagram/model_mismatch.py``)."""
+
+
+#: named sets of ``--set`` overrides (``uavdiagram run --profile NAME``): ``realistic`` is
+#: the scenario as written (realism on by default); ``ideal_sensing`` the labelled best
+#: case, noise-free colour, results at the frame's instant and the plant's exact models
+PROFILES = {"realistic": (), "ideal_sensing": ("realism=null",)}
+
+
+@dataclass
 class ScenarioConfig:
     """A complete scenario: world, vehicle, sensors, estimators, control, operator."""
 
@@ -272,6 +298,8 @@ class ScenarioConfig:
     obstacles: ObstaclesConfig = field(default_factory=ObstaclesConfig)
     haptic: HapticConfig = field(default_factory=HapticConfig)
     visual_feedback: VisualFeedbackConfig = field(default_factory=VisualFeedbackConfig)
+    realism: Optional[RealismConfig] = field(default_factory=RealismConfig)
+    """Sensing and model realism (``RealismConfig``); null: the ideal best case."""
     faults: list[FaultConfig] = field(default_factory=list)
     output: OutputConfig = field(default_factory=OutputConfig)
 
@@ -324,6 +352,12 @@ def _validate_nested(config) -> None:
 #: RgbdSensor is off, said explicitly (``validate`` refuses a camera-less avoidance or view)
 NO_CAMERA = ("camera.enabled=false", "obstacles.enabled=false", "visual_feedback.enabled=false",
              "velocity_source=!IdealVelocityParams {}")
+
+
+def realism_part(config: "ScenarioConfig", name: str):
+    """The ``realism`` section's part ``name`` (``color_noise``, ``processing_latency``,
+    ``model_mismatch``), or None when it or the whole section is off."""
+    return None if config.realism is None else getattr(config.realism, name)
 
 
 def uses_odometry(config: "ScenarioConfig") -> bool:

@@ -30,11 +30,12 @@ from systems.rgbd_odometry import RgbdOdometry
 from systems.velocity_script import VelocityScript
 from systems.video_writer import VideoWriter
 from uavdiagram.camera import CameraFrames, add_camera
-from uavdiagram.config import ScenarioConfig, is_haptic, uses_odometry
+from uavdiagram.config import ScenarioConfig, is_haptic, realism_part, uses_odometry
 from uavdiagram.flight_core import (VelocitySource, add_ideal_velocity_source, add_onboard_estimation,
                                     add_tracker)
 from uavdiagram.haptic_operator import add_haptic_operator
 from uavdiagram.live_map import LiveMapParticles
+from uavdiagram.model_mismatch import drawn
 from uavdiagram.obstacles import add_obstacle_avoidance
 from uavdiagram.resolve import resolve
 from uavdiagram.vehicle import Vehicle, add_actuation_and_imu, load_vehicle, set_initial_pose
@@ -89,7 +90,8 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     world = add_world(plant, Parser(plant), config.world)
     model, R_QC, p_QC = load_vehicle(plant, config.vehicle, config.camera)
     plant.Finalize()
-    vehicle = add_actuation_and_imu(builder, plant, model, config.vehicle, tick, R_QC, p_QC)
+    vehicle = add_actuation_and_imu(builder, plant, model, config.vehicle, tick, R_QC, p_QC,
+                                    drawn(realism_part(config, "model_mismatch"), config.seed))
     body_state = plant.get_state_output_port(model)
 
     supervisor = w.add("supervisor", FlightSupervisor(config.supervisor))
@@ -97,7 +99,8 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
                                      supervisor.GetOutputPort("enable"))
     imu, attitude = onboard.imu, onboard.attitude
 
-    camera = add_camera(w, config.camera, scene_graph, plant, model) if config.camera.enabled else None
+    camera = add_camera(w, config.camera, scene_graph, plant, model,
+                        realism_part(config, "color_noise")) if config.camera.enabled else None
     velocity = _add_velocity_source(w, config, camera, vehicle, onboard)
     v_hat = w.source("velocity_source.v_hat", velocity.v_hat)
     failsafe = supervisor.GetOutputPort("failsafe")
@@ -106,7 +109,7 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     obstacles = None
     if camera is not None and config.obstacles.enabled:
         obstacles = add_obstacle_avoidance(w, config.obstacles, camera, tick, vehicle, attitude,
-                                           v_hat, v_command)
+                                           v_hat, v_command, realism_part(config, "processing_latency"))
         v_command = obstacles.v_r
         if obstacles.floor_below is not None and velocity.floor_point is not None:
             # the floor's depth below, where the floor is seen, aids the vertical
@@ -115,7 +118,7 @@ def build_simulation_diagram(config: ScenarioConfig, meshcat: Meshcat | None = N
     feedback = None
     if camera is not None and config.visual_feedback.enabled:
         map_cells = obstacles.local_map.GetOutputPort("cell_nearest") if obstacles is not None else None
-        feedback = add_visual_feedback(w, config.visual_feedback, camera, config.camera.pitch_down_deg,
+        feedback = add_visual_feedback(w, config.visual_feedback, camera,
                                        tick, vehicle, onboard, psi_dot_operator, map_cells, failsafe,
                                        video_dir if config.output.operator_video else None)
     builder.Connect(v_command, supervisor.GetInputPort("v_command"))
@@ -211,7 +214,8 @@ def _add_odometry(w: Wiring, config: ScenarioConfig, camera: CameraFrames, vehic
     drag = config.vehicle.k_drag / vehicle.nominal.mass_kg  # the nominal k_drag / m (ref. [18])
     odometry = w.add("velocity_source", RgbdOdometry(
         config.velocity_source, camera.K, camera.width, camera.height, camera.period_s,
-        imu_period, vehicle.R_QC, vehicle.p_QC, imu_period, drag if drag > 0 else None))
+        imu_period, vehicle.onboard_R_QC, vehicle.onboard_p_QC, imu_period, drag if drag > 0 else None,
+        realism_part(config, "processing_latency")))
     w.builder.Connect(a_m, preintegration.GetInputPort("a_m"))
     for name, source in (("omega_hat", "omega_hat"), ("phi_theta_hat", "phi_theta")):
         source = attitude.GetOutputPort(source)
@@ -225,6 +229,7 @@ def _add_odometry(w: Wiring, config: ScenarioConfig, camera: CameraFrames, vehic
     w.log("psi_dot_bias_hat", odometry.GetOutputPort("psi_dot_bias_hat"), ["b_psi"], "rad/s")
     w.log("odometry_valid", odometry.GetOutputPort("valid"), ["valid"], "1")
     w.log("odometry_failures", odometry.GetOutputPort("odometry_failures"), ["count"], "1")
+    w.log("odometry_dropped_frames", odometry.GetOutputPort("dropped_frames"), ["count"], "1")
     w.log("odometry_time_since_frame", odometry.GetOutputPort("time_since_frame"), ["time_since_frame"], "s")
     w.log("accel_bias_hat", odometry.GetOutputPort("accel_bias_hat"), _xyz("b_hat"), "m/s^2 (H)")
     w.log("imu_integral", preintegration.get_output_port(),

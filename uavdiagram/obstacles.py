@@ -23,6 +23,7 @@ from pydrake.systems.primitives import Adder, Multiplexer
 
 from systems.camera_view import CameraView
 from systems.floor_below import FloorBelow
+from systems.frame_pipeline import ProcessingLatencyParams
 from systems.free_space import FreeSpaceMap
 from systems.obstacle_avoidance import ObstacleAvoidance
 from systems.obstacle_map import PARTICLE_FIELDS, ObstacleMap
@@ -44,24 +45,31 @@ class ObstaclePipeline:
 
 
 def add_obstacle_avoidance(w: Wiring, settings: ObstaclesConfig, camera: CameraFrames, tick_s: float,
-                           vehicle, attitude, v_hat: OutputPort, v_d: OutputPort) -> ObstaclePipeline:
+                           vehicle, attitude, v_hat: OutputPort, v_d: OutputPort,
+                           latency: ProcessingLatencyParams | None = None) -> ObstaclePipeline:
     """Wires sectors, map and avoidance on the camera's depth frames (each frame read one
     IMU period ``tick_s`` after it is taken; the map and the free space update at their
-    own ``update_period_s``); v_r = v_d + v_o (eq. 7)."""
+    own ``update_period_s``; with ``latency`` the sectors' results reach the map after
+    it, ``systems/frame_pipeline.py``); v_r = v_d + v_o (eq. 7). The onboard camera
+    calibration maps the depths into H."""
     builder, log = w.builder, w.output
     depth_image, K, width, height = camera.depth_image, camera.K, camera.width, camera.height
     period, tick = camera.period_s, tick_s
+    R_QC, p_QC = vehicle.onboard_R_QC, vehicle.onboard_p_QC
     sectors = w.add("obstacle_sectors", ObstacleSectors(
-        settings.sectors, K, width, height, period, tick, vehicle.R_QC, vehicle.p_QC))
+        settings.sectors, K, width, height, period, tick, R_QC, p_QC, latency))
     n_points = settings.sectors.n_sectors * settings.sectors.m_sectors
-    view = CameraView(K, width, height, vehicle.R_QC, vehicle.p_QC)
-    local_map = w.add("obstacle_map", ObstacleMap(settings.map, n_points, period, 2 * tick, view))
+    view = CameraView(K, width, height, R_QC, p_QC)
+    local_map = w.add("obstacle_map", ObstacleMap(settings.map, n_points, period, 2 * tick, view,
+                                                  delayed_frames=latency is not None))
+    if latency is not None:
+        builder.Connect(sectors.GetOutputPort("frame_time"), local_map.GetInputPort("frame_time"))
     rows = local_map.n_cells + (1 if settings.floor_below is not None else 0)
     n_free_bins = 0 if settings.no_data_go else settings.free_space.n_bins
     avoidance = w.add("obstacle_avoidance", ObstacleAvoidance(rows, settings.avoidance, n_free_bins))
     if n_free_bins:
         free = w.add("free_space", FreeSpaceMap(settings.free_space, K, width, height,
-                                                vehicle.R_QC, vehicle.p_QC, period, tick))
+                                                R_QC, p_QC, period, tick))
         builder.Connect(depth_image, free.GetInputPort("depth_image"))
         builder.Connect(attitude.GetOutputPort("phi_theta"), free.GetInputPort("phi_theta_hat"))
         builder.Connect(v_hat, free.GetInputPort("v_hat"))

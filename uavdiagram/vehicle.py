@@ -25,6 +25,7 @@ from pydrake.systems.sensors import Accelerometer, Gyroscope
 
 from systems.frames import R_BQ, R_QC, X_BC
 from systems.velocity_tracker import VehicleNominal
+from uavdiagram.model_mismatch import DrawnMismatch, thrust_scale
 from uavdiagram.world import SCENARIOS_DIR
 
 #: rotor frames of the SDF, in the order of the tracker's mixer outputs
@@ -81,8 +82,13 @@ class Vehicle:
     accelerometer: Accelerometer
     gyroscope: Gyroscope
     nominal: VehicleNominal
+    """The tracker's model of the vehicle (with the model mismatch, if any)."""
     R_QC: np.ndarray
     p_QC: np.ndarray
+    """The camera's true mounting R_C^Q, ^Q p_C (the plant's)."""
+    onboard_R_QC: np.ndarray
+    onboard_p_QC: np.ndarray
+    """The mounting the onboard software uses (its calibration, with the mismatch, if any)."""
 
 
 def mounting_R_QC(camera_settings) -> np.ndarray:
@@ -119,14 +125,17 @@ def hide_from_camera(plant: MultibodyPlant, scene_graph, model) -> None:
             scene_graph.RemoveRole(plant.get_source_id(), geometry, Role.kPerception)
 
 
-def add_propellers_and_drag(builder: DiagramBuilder, plant: MultibodyPlant, model, vehicle_config):
+def add_propellers_and_drag(builder: DiagramBuilder, plant: MultibodyPlant, model, vehicle_config,
+                            thrust_scale: float = 1.0):
     """Drake Propellers at the SDF's rotor frames (thrust command in N per rotor, order
-    of :data:`ROTOR_FRAMES`) and the linear rotor drag. Returns (propeller, arm lengths)."""
+    of :data:`ROTOR_FRAMES`; each rotor gives ``thrust_scale`` times the command, the
+    thrust constant's mismatch) and the linear rotor drag. Returns (propeller, arm lengths)."""
     body = plant.GetBodyByName("body", model)
     infos, arms = [], []
     for name, spin in zip(ROTOR_FRAMES, ROTOR_SPIN):
         X_BP = plant.GetFrameByName(name, model).GetFixedPoseInBodyFrame()
-        infos.append(PropellerInfo(body.index(), X_BP, 1.0, spin * vehicle_config.moment_ratio_m))
+        infos.append(PropellerInfo(body.index(), X_BP, thrust_scale,
+                                   thrust_scale * spin * vehicle_config.moment_ratio_m))
         arms.append(float(np.linalg.norm(X_BP.translation()[:2])))
     propeller = builder.AddNamedSystem("propellers", Propeller(infos))
     builder.Connect(propeller.get_spatial_forces_output_port(), plant.get_applied_spatial_force_input_port())
@@ -177,15 +186,22 @@ def vehicle_nominal(plant: MultibodyPlant, model, vehicle_config, arms) -> Vehic
 
 
 def add_actuation_and_imu(builder: DiagramBuilder, plant: MultibodyPlant, model, vehicle_config,
-                          imu_period_s: float, R_QC_, p_QC) -> Vehicle:
-    """Adds propellers, motor lag, rotor drag and the ideal IMU around a finalised plant."""
+                          imu_period_s: float, R_QC_, p_QC, mismatch: DrawnMismatch | None = None) -> Vehicle:
+    """Adds propellers, motor lag, rotor drag and the ideal IMU around a finalised plant;
+    with ``mismatch`` the rotors' thrust constant, the tracker's model and the onboard
+    camera calibration differ from the plant (``uavdiagram/model_mismatch.py``)."""
     body = plant.GetBodyByName("body", model)
-    propeller, arms = add_propellers_and_drag(builder, plant, model, vehicle_config)
+    propeller, arms = add_propellers_and_drag(builder, plant, model, vehicle_config, thrust_scale(mismatch))
     motors = builder.AddNamedSystem("motors", motor_lag(vehicle_config, imu_period_s))
     builder.Connect(motors.get_output_port(), propeller.get_command_input_port())
     accelerometer, gyroscope = add_ideal_imu(builder, plant, body)
-    return Vehicle(plant, body, model, propeller, motors, accelerometer, gyroscope,
-                   vehicle_nominal(plant, model, vehicle_config, arms), R_QC_, p_QC)
+    nominal = vehicle_nominal(plant, model, vehicle_config, arms)
+    onboard_R_QC, onboard_p_QC = R_QC_, p_QC
+    if mismatch is not None:
+        nominal = mismatch.nominal(nominal)
+        onboard_R_QC, onboard_p_QC = mismatch.calibration(R_QC_, p_QC)
+    return Vehicle(plant, body, model, propeller, motors, accelerometer, gyroscope, nominal,
+                   R_QC_, p_QC, onboard_R_QC, onboard_p_QC)
 
 
 def set_initial_pose(plant: MultibodyPlant, plant_context, body, vehicle_config) -> None:

@@ -11,6 +11,8 @@ tick later (Drake publishes before the updates of the same instant).
 """
 
 import math
+
+import numpy as np
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -38,18 +40,20 @@ class VisualFeedback:
 
 
 def add_visual_feedback(w: Wiring, settings: VisualFeedbackConfig, camera: CameraFrames,
-                        pitch_down_deg: float, tick_s: float, vehicle, onboard,
+                        tick_s: float, vehicle, onboard,
                         psi_dot_operator: OutputPort, map_cells: OutputPort | None,
                         failsafe: OutputPort, video_dir: Path | None) -> VisualFeedback:
     """Wires the pan compensator (at its ``period_s``; fed the operator's yaw-rate
     command psi_dot_d too, through a lag stepped at the IMU period ``tick_s``, as the yaw
     loop follows it: ``yaw_response_time_constant_s``; ``systems/pan_compensator.py``)
-    and the operator view of the camera mounted ``pitch_down_deg`` (one tick after each
-    frame, with the supervisor's ``failsafe`` banner); with ``video_dir``, the video
-    writer (``operator_view.mp4`` and the configured snapshots)."""
+    and the operator view (one tick after each frame, with the supervisor's ``failsafe``
+    banner), both with the onboard camera calibration (its tilt below the horizontal
+    sets k_px); with ``video_dir``, the video writer (``operator_view.mp4`` and the
+    configured snapshots)."""
     builder, tick, K = w.builder, tick_s, camera.K
     hfov = 2.0 * math.atan(camera.width / (2.0 * K[0, 0]))
-    k_px = k_px_from_camera(camera.width, hfov, math.radians(pitch_down_deg))
+    tilt_down = math.asin(float(np.clip(vehicle.onboard_R_QC[2, 2], -1.0, 1.0)))  # z_C's down component
+    k_px = k_px_from_camera(camera.width, hfov, tilt_down)
     compensator = w.add("pan_compensator", PanCompensator(k_px, settings.compensator))
     builder.Connect(onboard.omega_m, compensator.GetInputPort("omega_m"))
     builder.Connect(onboard.attitude.GetOutputPort("phi_theta"), compensator.GetInputPort("phi_theta_hat"))
@@ -62,7 +66,7 @@ def add_visual_feedback(w: Wiring, settings: VisualFeedbackConfig, camera: Camer
     n_particles = 0 if map_cells is None else map_cells.size() // 5
     period = camera.period_s
     view = w.add("operator_view", OperatorView(settings.view, K, camera.width, camera.height,
-                                               vehicle.R_QC, vehicle.p_QC, period, tick, n_particles))
+                                               vehicle.onboard_R_QC, vehicle.onboard_p_QC, period, tick, n_particles))
     builder.Connect(camera.color_image, view.GetInputPort("color_image"))
     builder.Connect(compensator.GetOutputPort("px"), view.GetInputPort("px"))
     builder.Connect(onboard.attitude.GetOutputPort("phi_theta"), view.GetInputPort("phi_theta_hat"))

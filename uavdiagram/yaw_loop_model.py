@@ -40,7 +40,8 @@ from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Line
 from systems.attitude_filter import gyro_lowpass_coefficient
 from systems.reference_generator import pan_factors_from_response
 from systems.velocity_tracker import VelocityTracker
-from uavdiagram.config import ScenarioConfig
+from uavdiagram.config import ScenarioConfig, realism_part
+from uavdiagram.model_mismatch import drawn, thrust_scale
 from uavdiagram.vehicle import add_ideal_imu, add_propellers_and_drag, load_vehicle, motor_lag, vehicle_nominal
 
 GRAVITY = 9.81
@@ -71,7 +72,9 @@ def _hover_plant(config: ScenarioConfig):
 def linearize_vehicle(config: ScenarioConfig):
     """Rotor thrusts -> (^Q ω, ψ) of propellers + drag + plant + gyro at hover."""
     builder, plant, model = _hover_plant(config)
-    propeller, arms = add_propellers_and_drag(builder, plant, model, config.vehicle)
+    mismatch = drawn(realism_part(config, "model_mismatch"), config.seed)
+    scale = thrust_scale(mismatch)
+    propeller, arms = add_propellers_and_drag(builder, plant, model, config.vehicle, scale)
     body = plant.GetBodyByName("body", model)
     _, gyroscope = add_ideal_imu(builder, plant, body)
     mux = builder.AddSystem(Multiplexer([3, 13]))
@@ -82,8 +85,9 @@ def linearize_vehicle(config: ScenarioConfig):
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant.SetFreeBodyPose(plant.GetMyMutableContextFromRoot(context), body, RigidTransform([0, 0, 2.0]))
-    nominal = vehicle_nominal(plant, model, config.vehicle, arms)
-    diagram.get_input_port(0).FixValue(context, np.full(4, nominal.mass_kg * GRAVITY / 4))
+    exact = vehicle_nominal(plant, model, config.vehicle, arms)
+    diagram.get_input_port(0).FixValue(context, np.full(4, exact.mass_kg * GRAVITY / 4 / scale))
+    nominal = exact if mismatch is None else mismatch.nominal(exact)
     linear = Linearize(diagram, context)
     # outputs: ω (3 rows), then ψ = atan2(-2(xy + wz), ...) ≈ -2 q_z about identity
     C = np.vstack([linear.C()[:3], -2.0 * linear.C()[3 + _QZ]])
