@@ -137,3 +137,36 @@ def test_a_delayed_frame_is_measured_once_where_the_point_is_now():
     P, _, valid = unpack_particles(local_map.GetOutputPort("particles").Eval(context))
     assert valid.sum() == 10
     np.testing.assert_allclose(P[valid][:, 0], 2.0 - 0.1, atol=1e-9)
+
+
+def test_a_delayed_frame_judges_what_it_saw_where_it_was_captured():
+    # a 100 x 100 camera along x_H (+-44.7 deg), yawing left at 24 deg/s: the particle at
+    # 44.0 deg at the capture (seen, so replaced by the frame's point in its cell) is at
+    # 45.2 deg when the frame is measured 50 ms later, outside the view of that instant
+    from systems.camera_view import CameraView
+    from systems import frames as F
+
+    K = np.array([[50.0, 0, 49.5], [0, 50.0, 49.5], [0, 0, 1]])
+    params = ObstacleMapParams(n_v_std_mps=[0.0, 0.0, 0.0], n_psi_std_radps=0.0, spread_m=0.0)
+    local_map = ObstacleMap(params, 2, PERIOD, 0.004, CameraView(K, 100, 100, F.R_QC(0.0, 0.0), np.zeros(3)),
+                            delayed_frames=True)
+    simulator = Simulator(local_map)
+    context = simulator.get_mutable_context()
+    omega = np.radians(-24.0)
+
+    def frame(t_capture, *azimuths_deg):
+        rows = [[2 * np.cos(np.radians(a)), 2 * np.sin(np.radians(a)), 0.0, 1.0] for a in azimuths_deg]
+        rows += [[np.nan, np.nan, np.nan, 0.0]] * (2 - len(rows))
+        local_map.GetInputPort("points").FixValue(context, np.ravel(rows))
+        local_map.GetInputPort("frame_time").FixValue(context, [t_capture])
+
+    for name, value in (("v_hat", [0.0, 0.0, 0.0]), ("psi_dot_hat", [omega]), ("frame_attitude", [0.0, 0.0])):
+        local_map.GetInputPort(name).FixValue(context, value)
+    frame(0.0, 43.5, 47.0)  # measured at 0 s (age 0)
+    simulator.AdvanceTo(0.0605)
+    frame(0.02, 41.0)  # captured at 0.02 s, measured at the 0.07 s update
+    simulator.AdvanceTo(0.0705)
+    P, _, valid = unpack_particles(local_map.GetOutputPort("particles").Eval(context))
+    azimuths = set(np.round(np.degrees(np.arctan2(P[valid, 1], P[valid, 0]))).astype(int))
+    # 43.5 + 24 x 0.02 = 44.0 at the capture: seen and replaced; 47.0 -> 47.5: beyond the border
+    assert azimuths == {42, 49}, azimuths
