@@ -14,12 +14,16 @@ stage, each stage enabling one more part of the loop on top of the previous one:
 3. ``obstacles``: + obstacle sectors, the particle map (eq. 14), the floor below and
    the avoidance (eq. 7);
 4. ``visual_feedback``: + the pan compensator, the operator view and its video;
-5. ``odometry``: + the RGB-D odometry flying the vehicle (Sec. IV): the full loop.
+5. ``odometry``: + the RGB-D odometry flying the vehicle (Sec. IV) with the 1-euro
+   filter and eqs. 10-13;
+6. ``velocity_source``: the scenario's own velocity source instead: in the shipped
+   scenarios the odometry with the whole-state filter (``error_state_filter``): the
+   full loop.
 
 It prints JSON: per stage the wall seconds per simulated second and what the stage
 added to the previous one, and the keys of the earlier versions of this benchmark:
 ``no_camera`` (stage 1), ``rgbd`` (stage 4: camera, obstacles and visual feedback on
-the ideal velocity source), ``full_loop`` (stage 5) and ``full_loop_rtf``. Build time
+the ideal velocity source), ``full_loop`` (stage 6) and ``full_loop_rtf``. Build time
 is excluded: the wall time is that of the simulation loop, as in ``metrics.json``.
 
 ``--set`` applies config overrides to every stage (as ``uavdiagram run --set``), e.g.
@@ -56,8 +60,12 @@ STAGES = (
     ("visual_feedback", "pan compensator, operator view, video",
      ("camera.enabled=true", "obstacles.enabled=true", "visual_feedback.enabled=true",
       "velocity_source=!IdealVelocityParams {}")),
-    ("odometry", "the scenario's own velocity source flying the vehicle: the dense RGB-D "
-                 "odometry in the shipped scenarios (full loop)",
+    ("odometry", "the dense RGB-D odometry flying the vehicle with the 1-euro filter and "
+                 "eqs. 10-13",
+     ("camera.enabled=true", "obstacles.enabled=true", "visual_feedback.enabled=true",
+      "velocity_source=!RgbdOdometryParams {error_state_filter: null}")),
+    ("velocity_source", "the scenario's own velocity source: in the shipped scenarios the "
+                        "odometry with the whole-state filter (full loop)",
      ("camera.enabled=true", "obstacles.enabled=true", "visual_feedback.enabled=true")),
 )
 
@@ -94,8 +102,8 @@ def bench(scenario: str, duration: float, extra: tuple = ()) -> dict:
         stages.append(result)
     by_name = {s["stage"]: s for s in stages}
     return {"stages": stages, "no_camera": by_name["core"], "rgbd": by_name["visual_feedback"],
-            "full_loop": by_name["odometry"],
-            "full_loop_rtf": by_name["odometry"]["realtime_factor"]}
+            "full_loop": by_name["velocity_source"],
+            "full_loop_rtf": by_name["velocity_source"]["realtime_factor"]}
 
 
 def profile(scenario: str, duration: float, top: int, extra: tuple = ()) -> str:

@@ -48,12 +48,12 @@ KEYS = ("collisions", "min_true_obstacle_distance_m", "max_speed_during_estimate
         "odometry_failures", "nan_events")
 
 
-def case_config(scenario: str, case: str):
-    """The scenario's config with the case's faults, no recording."""
+def case_config(scenario: str, case: str, overrides: tuple = ()):
+    """The scenario's config with the case's faults and ``overrides``, no recording."""
     faults = CASES[case](FAULT_TIME_S[scenario])
     return load_scenario(str(SCENARIOS_DIR / f"{scenario}.yaml"),
                          ("output.recording=false",
-                          f"faults={yaml.safe_dump(faults, default_flow_style=True).strip()}"))
+                          f"faults={yaml.safe_dump(faults, default_flow_style=True).strip()}", *overrides))
 
 
 def run_case(scenario: str, case: str, out: str | None) -> dict:

@@ -76,6 +76,7 @@ after ``recovery_frames`` consecutive accepted frames. No output is ever NaN.
 """
 
 from dataclasses import dataclass, field, replace
+from typing import Optional
 
 import cv2
 import numpy as np
@@ -89,7 +90,8 @@ from systems.camera_velocity import (v_C_from_v_Q, v_Ck_from_camera_poses, v_H_f
 from systems.dense_odometry import DenseOdometryParams, prepare_frame
 from systems.depth_alignment import DepthAlignmentParams, depth_usable
 from systems.frame_pipeline import ProcessingLatencyParams, ReleaseQueue, pipeline_step, released_output
-from systems.frames import rotate_z, so3_exp, v_H_from_v_Q, v_Q_from_v_H
+from systems.error_state_filter import MOTION_SIZE, ErrorStateFilterParams
+from systems.frames import rotate_z, so3_exp, so3_log, v_H_from_v_Q, v_Q_from_v_H
 from systems.inertial_aiding import drag_aided, drag_offset, drag_velocity, floor_aided
 from systems.one_euro_filter import OneEuroParams, one_euro_rotation, one_euro_vector
 from systems.rgbd_alignment import align_frames
@@ -168,11 +170,20 @@ class RgbdOdometryParams:
     recovery_gate_chi2: float = 16.27
     """Gate on the squared Mahalanobis distance of a recovering frame's velocity from the
     IMU-propagated one (chi-square, 3 degrees of freedom, p = 0.999)."""
+    error_state_filter: Optional[ErrorStateFilterParams] = field(default_factory=ErrorStateFilterParams)
+    """The whole-state estimate instead of steps 3-4 (``systems/error_state_filter.py``):
+    v_hat and sigma_v of the loop from an error-state Kalman filter of the IMU and the
+    alignments' relative poses at their capture times (the default: it measured better,
+    README "The velocity estimators compared"); null: the 1-euro filter and eqs. 10-13
+    (the rest of this block runs either way: its yaw-rate bias, the initial guesses,
+    its own v_hat)."""
 
     def validate(self) -> None:
         """Raises ValueError naming the first invalid field."""
         self.dense.validate()
         self.depth.validate()
+        if self.error_state_filter is not None:
+            self.error_state_filter.validate()
         self.position_filter.validate()
         self.rotation_filter.validate()
         for name in ("sigma_odometry_mps", "accel_noise_std_mps2", "bias_time_constant_s",
@@ -239,14 +250,18 @@ class _OdometryMemory:
 # last trusted frame, acceleration-bias estimate b_hat (H), yaw-rate bias b_psi, offset
 # b_drag of the specific force's x, y in Q
 _V, _VALID, _FAILURES, _SIGMA, _SINCE, _BIAS, _YAW_BIAS = slice(0, 3), 3, 4, 5, 6, slice(7, 10), 10
-# + the floor aiding's d_hat (NaN: not referenced) and b_f, the count of dropped frames
-_DRAG_BIAS, _FLOOR, _FLOOR_BIAS, _DROPPED = slice(11, 13), 13, 14, 15
+# + the latest alignment (``relative_motion``: capture times t_r, t_k, p, Log R of
+# T_{C_k C_r}, aligned by depth alone), then the unpublished: the floor aiding's d_hat
+# (NaN: not referenced) and b_f, the count of dropped frames
+_MOTION = slice(11, 11 + MOTION_SIZE)
+_DRAG_BIAS, _FLOOR, _FLOOR_BIAS, _DROPPED = slice(20, 22), 22, 23, 24
 #: the part of the state a frame's result publishes (released after the latency)
-_PUBLISHED = slice(0, _YAW_BIAS + 1)
+_PUBLISHED = slice(0, _MOTION.stop)
 _OUTPUTS = (("v_hat", _V), ("valid", slice(_VALID, _VALID + 1)),
             ("odometry_failures", slice(_FAILURES, _FAILURES + 1)),
             ("sigma_v", slice(_SIGMA, _SIGMA + 1)), ("time_since_frame", slice(_SINCE, _SINCE + 1)),
-            ("accel_bias_hat", _BIAS), ("psi_dot_bias_hat", slice(_YAW_BIAS, _YAW_BIAS + 1)))
+            ("accel_bias_hat", _BIAS), ("psi_dot_bias_hat", slice(_YAW_BIAS, _YAW_BIAS + 1)),
+            ("relative_motion", _MOTION))
 
 
 class RgbdOdometry(LeafSystem):
@@ -270,6 +285,7 @@ class RgbdOdometry(LeafSystem):
         - time_since_frame
         - accel_bias_hat
         - psi_dot_bias_hat
+        - relative_motion
         - dropped_frames
 
     ``depth_image`` in metres with NaN for invalid pixels (``DepthNoiseModel``);
@@ -281,7 +297,11 @@ class RgbdOdometry(LeafSystem):
     and accepted); ``odometry_failures`` (count; frames that did not arrive — images of
     the wrong size, e.g. empty — count as failed); ``sigma_v`` [m/s] and
     ``time_since_frame`` [s] (module docstring); ``accel_bias_hat``: b_hat [m/s^2, H];
-    ``psi_dot_bias_hat``: b_psi [rad/s] (module docstring). ``dropped_frames``: frames
+    ``psi_dot_bias_hat``: b_psi [rad/s] (module docstring); ``relative_motion``: the
+    latest successful alignment of a frame that became the reference, before the
+    recovery gate (t_r, t_k capture times [s], p [m] and
+    Log R [rad] of T_{C_k C_r}, 1 when by depth alone; t_k = -1 before the first), the
+    ``ErrorStateFilter``'s measurement. ``dropped_frames``: frames
     the busy pipeline dropped (``systems/frame_pipeline.py``; 0 without ``latency``).
 
     With ``latency`` (``ProcessingLatencyParams``), a frame is processed at its capture
@@ -316,6 +336,7 @@ class RgbdOdometry(LeafSystem):
         self._floor = self.DeclareVectorInputPort("floor_point", 4)
         initial = np.zeros(_DROPPED + 1)
         initial[_FLOOR] = np.nan
+        initial[_MOTION.start:_MOTION.start + 2] = -1.0  # no alignment yet
         initial[_SIGMA] = params.sigma_odometry_mps
         self._estimate = self.DeclareDiscreteState(initial)
         if latency is not None:
@@ -398,7 +419,10 @@ class RgbdOdometry(LeafSystem):
             return self._consistent(v_raw, v_imu, t - memory.t_trusted)
 
         T_C0_prev = memory.T_C0_Ck
-        memory, tracked, by_depth = self._track(memory, frame, omega, dt, t, consistent)
+        t_reference = memory.t_reference
+        memory, tracked, by_depth, aligned = self._track(memory, frame, omega, dt, t, consistent)
+        if aligned is not None:
+            self._publish_motion(estimate, t_reference, t, aligned, by_depth)
         p_prev = memory.p_hat
         memory = replace(self._filter_pose(memory, dt), t_last=t)
         if p_prev is None:  # first motion: no filtered previous pose to differentiate yet
@@ -439,6 +463,14 @@ class RgbdOdometry(LeafSystem):
         estimate[_SINCE] = since
         estimate[_SIGMA] = self.params.sigma_v(since, self.imu_period_s)
         return memory
+
+    def _publish_motion(self, estimate: np.ndarray, t_reference: float, t: float, T_cur_ref: np.ndarray,
+                        by_depth: bool) -> None:
+        """``relative_motion``: the alignment T_{C_k C_r} with the capture times of both
+        frames (the whole-state filter's measurement, ``systems/error_state_filter.py``)."""
+        estimate[_MOTION] = np.concatenate([[t_reference - self._offset_s, t - self._offset_s],
+                                            T_cur_ref[:3, 3], so3_log(T_cur_ref[:3, :3]),
+                                            [1.0 if by_depth else 0.0]])
 
     def _frame(self, context):
         """The prepared frame, or None when no frame arrived (an image of the wrong size,
@@ -545,18 +577,21 @@ class RgbdOdometry(LeafSystem):
         """Aligns ``frame`` to the reference and advances the chained pose ^{C_0}T_{C_k}
         (predicted from the gyro and the last velocity when the alignment fails, is not
         ``consistent(previous pose, new pose, aligned by depth)`` or the reference is too
-        old). Returns (the new memory, whether the frame is tracked, whether by depth)."""
+        old). Returns (the new memory, whether the frame is tracked, whether by depth, the
+        alignment T_cur_ref where it succeeded, before the consistency gate, and the frame
+        becomes the next reference, else None: the whole-state filter's measurements
+        then chain, each reference the frame of the one before or newer)."""
         T_C0_pred = memory.T_C0_Ck @ np.linalg.inv(self._propagated_step(memory, omega, dt))
         if not self.params.gyro_initial_guess:
             T_C0_pred = memory.T_C0_Ck
         if frame is None:
-            return replace(memory, T_C0_Ck=T_C0_pred), False, False
+            return replace(memory, T_C0_Ck=T_C0_pred), False, False, None
         if t - memory.t_reference > self.params.max_reference_age_s:
             # re-initialisation: too much has moved since the reference to align to it
             memory = replace(memory, T_C0_Ck=T_C0_pred)
             if self._usable_as_reference(frame):
                 memory = replace(memory, reference=frame, T_C0_Cref=T_C0_pred, t_reference=t)
-            return memory, False, False
+            return memory, False, False, None
         guess = np.linalg.inv(T_C0_pred) @ memory.T_C0_Cref
         result, by_depth = self._align(memory.reference, frame, guess)
         tracked = result.valid
@@ -567,9 +602,9 @@ class RgbdOdometry(LeafSystem):
             T_C0_Ck = T_C0_Ck if tracked else T_C0_pred
         if tracked or self._usable_as_reference(frame):
             # a frame without depth or texture is no reference: keep aligning to the last one
-            return replace(memory, T_C0_Ck=T_C0_Ck, reference=frame, T_C0_Cref=T_C0_Ck,
-                           t_reference=t), tracked, by_depth
-        return replace(memory, T_C0_Ck=T_C0_Ck), tracked, by_depth
+            return replace(memory, T_C0_Ck=T_C0_Ck, reference=frame, T_C0_Cref=T_C0_Ck, t_reference=t), \
+                tracked, by_depth, result.T_cur_ref if result.valid else None
+        return replace(memory, T_C0_Ck=T_C0_Ck), tracked, by_depth, None
 
     def _align(self, reference, frame, guess: np.ndarray):
         """(result, aligned by depth alone): T_cur_ref of ``frame`` (``align_frames``)."""

@@ -51,6 +51,7 @@ def test_failsafe_metrics_by_hand():
     assert m["max_speed_during_estimate_loss_mps"] == pytest.approx(0.45)
     assert m["max_velocity_error_mps"] == pytest.approx(0.2)
     assert m["max_velocity_error_outside_faults_mps"] == pytest.approx(0.1)
+    assert m["max_velocity_error_in_faults_mps"] == pytest.approx(0.2)
     assert m["height_error_max_m"] == pytest.approx(0.15)
 
 
@@ -62,3 +63,4 @@ def test_without_a_failsafe_threshold_only_the_failsafe_modes_count_as_untrusted
     m = _failsafe_metrics(signals, config, T)
     assert m["max_speed_during_estimate_loss_mps"] == pytest.approx(0.3)
     assert m["max_velocity_error_outside_faults_mps"] == pytest.approx(0.2)
+    assert np.isnan(m["max_velocity_error_in_faults_mps"])  # no faults

@@ -5,6 +5,8 @@ flagged and counted without a NaN or a crash."""
 import numpy as np
 import pytest
 
+from analysis.estimator_table import ESTIMATORS
+from systems.error_state_filter import HEALTH
 from uavdiagram.config import PROFILES, load_scenario
 from uavdiagram.run import simulate
 from uavdiagram.world import SCENARIOS_DIR
@@ -29,10 +31,12 @@ def _window(signal, t0, t1):
     return signal.data[keep]
 
 
-@pytest.fixture(scope="module")
-def outage():
+@pytest.fixture(scope="module", params=list(ESTIMATORS))
+def outage(request):
+    """The short flight through two outages, on each velocity estimator."""
     return _fly("faults=[{signal: camera.depth_image, start_s: 6.0, end_s: 6.5, value: .nan},"
-                " {signal: camera.color_image, start_s: 7.5, end_s: 7.8, value: 128}]")
+                " {signal: camera.color_image, start_s: 7.5, end_s: 7.8, value: 128}]",
+                *ESTIMATORS[request.param])
 
 
 def test_odometry_velocity_matches_the_truth_in_flight():
@@ -44,13 +48,20 @@ def test_odometry_velocity_matches_the_truth_in_flight():
     assert np.all(np.abs(v[:, 0] - 0.4) < 0.08), "the commanded 0.4 m/s is flown on the estimate"
 
 
-def test_odometry_behind_the_latency_matches_the_truth_with_realistic_sensing():
+@pytest.mark.parametrize("estimator", list(ESTIMATORS))
+def test_either_estimator_behind_the_latency_matches_the_truth_with_realistic_sensing(estimator):
     # colour noise and auto exposure, 45 ms (median) to the result with frames dropped,
     # the calibration 1.5 deg and 5 mm off (the realism section's defaults), 10 s
-    result = _fly("duration_s=10", profile="realistic")
+    result = _fly("duration_s=10", *ESTIMATORS[estimator], profile="realistic")
     assert result.metrics["velocity_estimate_rmse_airborne_mps"] < 0.05
     assert result.signals["odometry_dropped_frames"].data[-1, 0] >= 1
-    assert result.metrics["nan_events"] == 0
+    assert result.metrics["nan_events"] == 0 and result.metrics["collisions"] == 0
+    if estimator == "error_state":
+        health = dict(zip(HEALTH, result.signals["velocity_filter_health"].data[-1]))
+        # ~300 frames less the dropped ones; the results arrive 45 ms (median) after capture
+        assert health["accepted"] >= 250 and health["rejected"] + health["skipped"] <= 10
+        assert health["imu_held"] == health["restarts"] == 0
+        assert 0.03 < health["time_since_accepted"] < 0.15
 
 
 def test_outages_are_flagged_counted_and_bridged(outage):

@@ -369,3 +369,18 @@ def test_memory_is_replaced_never_mutated():
             else:
                 assert value is fields[name], name
     assert copy.deepcopy(held) is held and held.value is memory
+
+
+def test_relative_motion_carries_each_alignment_with_its_capture_times():
+    # the whole-state filter's measurement: T_{C_k C_r} of frame k to its reference
+    rig = Rig()
+    _fly_right(rig, SPEED, 10)
+    motion = rig.system.GetOutputPort("relative_motion").Eval(rig.context)
+    t_r, t_k, p, log_R, by_depth = motion[0], motion[1], motion[2:5], motion[5:8], motion[8]
+    assert (t_r, t_k) == pytest.approx((8 / FPS, 9 / FPS))
+    # the camera moved SPEED / FPS along +x_C: C_r's origin is behind it along x
+    np.testing.assert_allclose(p, [-SPEED / FPS, 0.0, 0.0], atol=3e-4)
+    np.testing.assert_allclose(log_R, 0.0, atol=1e-3)
+    assert by_depth == 0.0
+    rig.step(np.full((H, W), 128, np.uint8), depth_value=np.nan)  # neither texture nor depth
+    assert np.array_equal(rig.system.GetOutputPort("relative_motion").Eval(rig.context), motion)

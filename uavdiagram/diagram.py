@@ -23,6 +23,7 @@ from pydrake.multibody.plant import AddMultibodyPlant
 from pydrake.systems.framework import Diagram, DiagramBuilder, OutputPort
 
 from systems.command_pan_scanning import CommandPanScanning
+from systems.error_state_filter import HEALTH, ErrorStateFilter, ImuSpec
 from systems.flight_supervisor import FlightSupervisor
 from systems.imu_preintegration import ImuPreintegration
 from systems.proximity_monitor import ProximityMonitor
@@ -31,8 +32,8 @@ from systems.velocity_script import VelocityScript
 from systems.video_writer import VideoWriter
 from uavdiagram.camera import CameraFrames, add_camera
 from uavdiagram.config import ScenarioConfig, is_haptic, realism_part, uses_odometry
-from uavdiagram.flight_core import (VelocitySource, add_ideal_velocity_source, add_onboard_estimation,
-                                    add_tracker)
+from uavdiagram.flight_core import (OnboardEstimation, VelocitySource, add_ideal_velocity_source,
+                                    add_onboard_estimation, add_tracker)
 from uavdiagram.haptic_operator import add_haptic_operator
 from uavdiagram.live_map import LiveMapParticles
 from uavdiagram.model_mismatch import drawn
@@ -179,7 +180,7 @@ def _add_velocity_source(w: Wiring, config: ScenarioConfig, camera: CameraFrames
                          vehicle: Vehicle, onboard) -> VelocitySource:
     """^H v_hat_Q and its health: the RGB-D odometry (Sec. IV) or the labelled ideal baseline."""
     if uses_odometry(config):
-        return _add_odometry(w, config, camera, vehicle, onboard.attitude, onboard.a_m)
+        return _add_odometry(w, config, camera, vehicle, onboard)
     return add_ideal_velocity_source(w, config.velocity_source, vehicle)
 
 
@@ -205,10 +206,13 @@ def _add_operator(w: Wiring, config: ScenarioConfig, onboard, v_hat: OutputPort,
     return pan.GetOutputPort("v_d_H"), pan.GetOutputPort("psi_dot_r"), psi_dot_d
 
 
-def _add_odometry(w: Wiring, config: ScenarioConfig, camera: CameraFrames, vehicle: Vehicle, attitude,
-                  a_m: OutputPort) -> VelocitySource:
+def _add_odometry(w: Wiring, config: ScenarioConfig, camera: CameraFrames, vehicle: Vehicle,
+                  onboard: OnboardEstimation) -> VelocitySource:
     """The RGB-D odometry velocity estimate (Sec. IV), one IMU period after each frame, with
-    the IMU preintegrated at its rate for the propagation between frames."""
+    the IMU preintegrated at its rate for the propagation between frames; with
+    ``velocity_source.error_state_filter``, the loop's v_hat and sigma_v from the
+    whole-state filter of the IMU and the odometry's relative poses instead."""
+    attitude, a_m = onboard.attitude, onboard.a_m
     imu_period = config.imu.period_s
     preintegration = w.add("imu_preintegration", ImuPreintegration(imu_period))
     drag = config.vehicle.k_drag / vehicle.nominal.mass_kg  # the nominal k_drag / m (ref. [18])
@@ -234,5 +238,27 @@ def _add_odometry(w: Wiring, config: ScenarioConfig, camera: CameraFrames, vehic
     w.log("accel_bias_hat", odometry.GetOutputPort("accel_bias_hat"), _xyz("b_hat"), "m/s^2 (H)")
     w.log("imu_integral", preintegration.get_output_port(),
           ["psi", "V_x", "V_y", "V_z", "skipped", "S_x", "S_y"], "rad, m/s (H_0), 1, m/s (Q)")
+    if config.velocity_source.error_state_filter is not None:
+        return _add_error_state_filter(w, config, vehicle, onboard, odometry)
     return VelocitySource(odometry.GetOutputPort("v_hat"), odometry.GetOutputPort("sigma_v"),
+                          odometry.GetInputPort("floor_point"))
+
+
+def _add_error_state_filter(w: Wiring, config: ScenarioConfig, vehicle: Vehicle, onboard: OnboardEstimation,
+                            odometry: RgbdOdometry) -> VelocitySource:
+    """The whole-state filter on the IMU's samples and the odometry's relative poses, on
+    the onboard calibration and the IMU's datasheet noise."""
+    imu = config.imu
+    spec = ImuSpec(imu.accel_noise_std, imu.gyro_noise_std, imu.period_s, imu.accel_range, imu.gyro_range)
+    velocity_filter = w.add("velocity_filter", ErrorStateFilter(
+        config.velocity_source.error_state_filter, spec, vehicle.onboard_R_QC, vehicle.onboard_p_QC))
+    w.builder.Connect(onboard.a_m, velocity_filter.GetInputPort("a_m"))
+    w.builder.Connect(onboard.omega_m, velocity_filter.GetInputPort("omega_m"))
+    w.builder.Connect(odometry.GetOutputPort("relative_motion"), velocity_filter.GetInputPort("relative_motion"))
+    w.log("odometry_v_hat", odometry.GetOutputPort("v_hat"), _xyz("v_hat"), "m/s (H)")
+    w.log("velocity_filter_health", velocity_filter.GetOutputPort("health"), list(HEALTH),
+          "s, 1, 1, 1, 1, 1, 1")
+    w.log("velocity_filter_biases", velocity_filter.GetOutputPort("biases"),
+          _xyz("b_a") + _xyz("b_g"), "m/s^2, rad/s (Q)")
+    return VelocitySource(velocity_filter.GetOutputPort("v_hat"), velocity_filter.GetOutputPort("sigma_v"),
                           odometry.GetInputPort("floor_point"))

@@ -207,8 +207,8 @@ def _failsafe_metrics(signals: dict[str, Signal], config, t: np.ndarray) -> dict
     """The failsafe and the estimate over the whole flight, faults included (evaluation
     only): HOLD and FAILSAFE_LANDING episodes; the largest true speed while the estimate
     is untrusted (the supervisor's test on sigma_v, or a failsafe mode); the largest
-    velocity estimate error while airborne, and outside the fault windows (each extended
-    by ``FAULT_SETTLE_S``); the largest height error against the commanded height (the
+    velocity estimate error while airborne, outside the fault windows (each extended
+    by ``FAULT_SETTLE_S``) and inside them; the largest height error against the commanded height (the
     height when FLYING starts plus the integral of -v_r_z while at height)."""
     mode = signals["mode"].at(t)[:, 0]
     metrics = {"failsafe_holds": _episodes(mode == FlightMode.HOLD),
@@ -225,15 +225,17 @@ def _failsafe_metrics(signals: dict[str, Signal], config, t: np.ndarray) -> dict
     if limit is not None:
         untrusted |= ~(sigma <= limit)
     untrusted &= airborne
-    outside = airborne.copy()
+    in_faults = np.zeros_like(airborne)
     for fault in config.faults:
-        outside &= ~((t >= fault.start_s) & (t < fault.end_s + FAULT_SETTLE_S))
+        in_faults |= (t >= fault.start_s) & (t < fault.end_s + FAULT_SETTLE_S)
+    outside, inside = airborne & ~in_faults, airborne & in_faults
     speed = np.linalg.norm(v_true, axis=1)
     metrics.update(
         max_speed_during_estimate_loss_mps=float(np.max(speed[untrusted])) if untrusted.any() else 0.0,
         max_velocity_error_mps=float(np.max(error[airborne])),
         max_velocity_error_outside_faults_mps=float(np.max(error[outside])) if outside.any()
-        else float("nan"))
+        else float("nan"),
+        max_velocity_error_in_faults_mps=float(np.max(error[inside])) if inside.any() else float("nan"))
     at_height = in_modes(signals["mode"], t, AT_HEIGHT_MODES)
     if at_height.any():
         dt = np.diff(t, prepend=t[0])
