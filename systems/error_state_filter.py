@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from systems.frames import R_z, so3_exp, so3_log
+from systems.frames import R_HQ, R_z, so3_exp, so3_log
 from systems.imu_preintegration import GRAVITY
 from systems.one_euro_filter import project_to_rotation
 from systems.scalar_math import require_finite_numbers
@@ -172,13 +172,10 @@ class ImuSpec:
 
 def initial_attitude(a_m: np.ndarray) -> np.ndarray:
     """R_Q^N at rest from the specific force a_m = -R^T g z_N: roll and pitch from it,
-    yaw 0 (N starts along the vehicle's heading)."""
+    yaw 0 (N starts along the vehicle's heading), so R_Q^N = R_Q^H (Sec. II)."""
     phi = np.arctan2(-a_m[1], -a_m[2])
     theta = np.arctan2(a_m[0], np.hypot(a_m[1], a_m[2]))
-    c, s = np.cos, np.sin
-    R_y = np.array([[c(theta), 0.0, s(theta)], [0.0, 1.0, 0.0], [-s(theta), 0.0, c(theta)]])
-    R_x = np.array([[1.0, 0.0, 0.0], [0.0, c(phi), -s(phi)], [0.0, s(phi), c(phi)]])
-    return R_y @ R_x
+    return R_HQ(phi, theta)
 
 
 def noise_rates(params: ErrorStateFilterParams, imu: ImuSpec) -> np.ndarray:
